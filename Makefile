@@ -1,0 +1,61 @@
+# Two commands on a fresh machine (see README):
+#   make repro   set everything up, then run the default pipeline (dvc repro)
+#   make test    set everything up, then lint, type-check and run the test suite
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV ?= .venv
+PY := $(VENV)/bin/python
+BIN := $(VENV)/bin
+
+# No telemetry from any tool, in the pipeline or in tests.
+export DVC_NO_ANALYTICS := 1
+export MLFLOW_DISABLE_TELEMETRY := true
+export DO_NOT_TRACK := 1
+export GX_ANALYTICS_ENABLED := false
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: help setup system python repro test lint format bench ui clean-venv
+
+help:
+	@echo "make repro   set up (apt, venv, TORCS robot) and run the default pipeline (dvc repro)"
+	@echo "make test    set up, then ruff + mypy + pytest (the command CI runs)"
+	@echo "make lint    ruff check, ruff format --check, mypy"
+	@echo "make bench   run the benchmark scripts (prints tables)"
+	@echo "make ui      serve the MLflow UI for mlflow.db on http://127.0.0.1:5000"
+
+setup: system python
+
+system:
+	scripts/setup_system.sh
+
+python: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml requirements.lock
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet -c requirements.lock -e '.[dev]'
+	touch $@
+
+repro: setup
+	$(BIN)/dvc repro
+
+test: setup lint
+	$(BIN)/pytest
+
+lint: python
+	$(BIN)/ruff check src pipelines tests benchmarks
+	$(BIN)/ruff format --check src pipelines tests benchmarks
+	$(BIN)/mypy
+
+format: python
+	$(BIN)/ruff check --fix src pipelines tests benchmarks
+	$(BIN)/ruff format src pipelines tests benchmarks
+
+bench: python
+	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+ui: python
+	$(BIN)/mlflow ui --backend-store-uri sqlite:///mlflow.db --host 127.0.0.1 --port 5000 --workers 1
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,28 @@
+"""The ``pernn`` command. Each subcommand calls the same library function as its DVC stage."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    help="Physics-encoded residual networks: flux NEE gap-filling and TORCS steering.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def main() -> None:
+    """pernn: run any pipeline step by hand; `dvc repro` runs them in order."""
+
+
+@app.command()
+def version() -> None:
+    """Print the package version."""
+    from pernn import __version__
+
+    typer.echo(__version__)
+
+
+if __name__ == "__main__":
+    app()

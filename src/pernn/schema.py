@@ -1,0 +1,113 @@
+"""The one place that knows column names and their units.
+
+Every canonical column name carries its unit (``ta_degc``, ``sw_in_w_m2``), so a Kelvin/Celsius
+mix-up is visible in the code. Conversions between units live here too.
+
+Flux tables (half-hourly, one row per interval):
+
+- ``timestamp_start`` / ``timestamp_end``: tz-aware pandas timestamps in the site's local
+  standard time (a fixed UTC offset, no daylight saving, as flux networks publish them);
+  ``timestamp_end - timestamp_start`` is the nominal step (30 min).
+- the meteorological and flux columns in :data:`FLUX_COLUMNS`, NaN where missing;
+- quality flags in :data:`FLUX_QC_COLUMNS` (SSITC 0 best, 1, 2 worst; nullable Int8);
+- site metadata in ``DataFrame.attrs["site"]`` (see :class:`SiteMeta`) and, for parquet
+  round-trips, in the columns ``site_id``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# --- physical constants ---
+ZERO_CELSIUS_K = 273.15
+LLOYD_TAYLOR_T0_K = 227.13  # -46.02 degC (Lloyd & Taylor 1994), as REddyProc
+LLOYD_TAYLOR_TREF_K = 288.15  # 15 degC reference temperature, as REddyProc sMRFluxPartition
+STEP_MINUTES = 30
+
+# --- timestamps ---
+TIMESTAMP_START = "timestamp_start"
+TIMESTAMP_END = "timestamp_end"
+SITE_ID = "site_id"
+
+# --- canonical flux and meteorological columns (name -> unit, description) -----------------------
+NEE = "nee_umol_m2_s"  # net ecosystem exchange of CO2 (FC, turbulent), µmol m-2 s-1, + = source
+TA = "ta_degc"  # air temperature, °C
+SW_IN = "sw_in_w_m2"  # incoming shortwave (global) radiation Rg, W m-2
+VPD = "vpd_hpa"  # vapour pressure deficit, hPa
+RH = "rh_pct"  # relative humidity, %
+USTAR = "ustar_m_s"  # friction velocity, m s-1
+TS1 = "ts1_degc"  # soil temperature, shallowest probe, °C
+TS2 = "ts2_degc"  # soil temperature, second probe, °C
+H = "h_w_m2"  # sensible heat flux, W m-2
+LE = "le_w_m2"  # latent heat flux, W m-2
+TAU = "tau_kg_m_s2"  # momentum flux, kg m-1 s-2
+PA = "pa_kpa"  # air pressure, kPa
+
+FLUX_COLUMNS: dict[str, str] = {
+    NEE: "µmol m-2 s-1",
+    TA: "°C",
+    SW_IN: "W m-2",
+    VPD: "hPa",
+    RH: "%",
+    USTAR: "m s-1",
+    TS1: "°C",
+    TS2: "°C",
+    H: "W m-2",
+    LE: "W m-2",
+    TAU: "kg m-1 s-2",
+    PA: "kPa",
+}
+
+# --- quality flags (SSITC: 0 best, 1, 2 worst) ---
+NEE_QC = "nee_qc"
+H_QC = "h_qc"
+LE_QC = "le_qc"
+TAU_QC = "tau_qc"
+FLUX_QC_COLUMNS: tuple[str, ...] = (NEE_QC, H_QC, LE_QC, TAU_QC)
+
+# --- partitioning outputs ---
+E0 = "e0_k"  # Lloyd-Taylor temperature sensitivity, K
+RB = "rb_umol_m2_s"  # reference respiration at Tref (15 °C), µmol m-2 s-1
+RECO = "reco_umol_m2_s"  # ecosystem respiration, µmol m-2 s-1
+GPP = "gpp_umol_m2_s"  # gross primary production = Reco - NEE, µmol m-2 s-1
+E0_SOURCE = "e0_source"  # where E0 came from (see pernn.flux.partition)
+RB_SOURCE = "rb_source"  # where rb came from: fitted window, interpolated, ...
+IS_NIGHT = "is_night"
+
+# --- finite-difference targets (never across a gap) ---
+NEE_NEXT = "nee_next_umol_m2_s"  # NEE one step (30 min) later
+TA_NEXT = "ta_next_degc"
+DNEE_DT = "dnee_dt_umol_m2_s_per_h"  # right-sided difference (NEE[t+1]-NEE[t]) / dt, per hour
+DTA_DT = "dta_dt_k_per_h"  # right-sided difference of air temperature, K (= °C) per hour
+TARGET_VALID = "target_valid"  # True where next row is exactly one step later and both valid
+STEP_HOURS = STEP_MINUTES / 60.0
+
+# --- time features ---
+HOUR_SIN, HOUR_COS = "hour_sin", "hour_cos"
+DOY_SIN, DOY_COS = "doy_sin", "doy_cos"
+MONTH = "month"
+SEASON = "season"
+DAY_OF_WEEK = "day_of_week"
+SPLIT = "split"  # "train" | "val" | "test" | "none"
+
+
+def degc_to_k(t_degc: float) -> float:
+    return t_degc + ZERO_CELSIUS_K
+
+
+def k_to_degc(t_k: float) -> float:
+    return t_k - ZERO_CELSIUS_K
+
+
+KPA_TO_HPA = 10.0
+
+
+@dataclass(frozen=True)
+class SiteMeta:
+    """Site metadata carried with every flux table."""
+
+    site_id: str
+    latitude: float  # degrees north
+    longitude: float  # degrees east
+    utc_offset_hours: float  # local standard time = UTC + offset (US-Tw3: -8)
+    elevation_m: float | None = None

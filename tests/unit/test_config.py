@@ -1,0 +1,67 @@
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import pytest
+
+from pernn.config import flatten, from_dict, load_section, to_dict
+from pernn.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Inner:
+    hidden: tuple[int, ...]
+    act: Literal["relu", "leaky_relu"] = "relu"
+
+
+@dataclass(frozen=True)
+class Outer:
+    lr: float
+    inner: Inner
+    tags: dict[str, str] = field(default_factory=dict)
+    out: Path | None = None
+
+
+def test_from_dict_builds_nested_frozen_dataclasses():
+    cfg = from_dict(Outer, {"lr": 1, "inner": {"hidden": [8, 4]}, "out": "x/y"})
+    assert cfg.lr == 1.0 and isinstance(cfg.lr, float)
+    assert cfg.inner == Inner(hidden=(8, 4), act="relu")
+    assert cfg.out == Path("x/y")
+    assert to_dict(cfg) == {
+        "lr": 1.0,
+        "inner": {"hidden": [8, 4], "act": "relu"},
+        "tags": {},
+        "out": Path("x/y"),
+    }
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"lr": 1e-3, "inner": {"hidden": [8]}, "typo": 1}, r"unknown key\(s\) \['typo'\]"),
+        ({"inner": {"hidden": [8]}}, "missing required key 'lr'"),
+        ({"lr": "fast", "inner": {"hidden": [8]}}, r"sec\.lr: expected a number"),
+        ({"lr": 1e-3, "inner": {"hidden": [8], "act": "tanh"}}, r"sec\.inner\.act: 'tanh'"),
+        ({"lr": 1e-3, "inner": {"hidden": ["a"]}}, r"sec\.inner\.hidden\[0\]"),
+        ({"lr": True, "inner": {"hidden": [8]}}, "expected a number, got True"),
+    ],
+)
+def test_from_dict_rejects_bad_config_naming_the_key(data, message):
+    with pytest.raises(ConfigError, match=message):
+        from_dict(Outer, data, where="sec")
+
+
+def test_load_section_reads_dotted_section(tmp_path):
+    p = tmp_path / "params.yaml"
+    p.write_text("a:\n  b:\n    lr: 0.5\n    inner: {hidden: [2]}\n")
+    assert load_section("a.b", Outer, p).lr == 0.5
+    with pytest.raises(ConfigError, match="missing section 'a.c'"):
+        load_section("a.c", Outer, p)
+
+
+def test_flatten():
+    assert flatten({"a": {"b": 1, "c": {"d": [1, 2]}}, "e": None}) == {
+        "a.b": 1,
+        "a.c.d": [1, 2],
+        "e": None,
+    }
