@@ -1,0 +1,1 @@
+"""Blocks, physics blocks and their composition into physics-encoded networks."""

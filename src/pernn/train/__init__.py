@@ -1,0 +1,1 @@
+"""The phased trainer and its loss terms."""
