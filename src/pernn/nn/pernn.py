@@ -126,6 +126,7 @@ class PhysicsEncodedNet(nn.Module):
         residual_from: Literal["latent", "input"] = "latent",
         integrator: EulerStep | None = None,
         direct: Head | None = None,
+        context: Sequence[str] = (),
     ) -> None:
         super().__init__()
         if physics is None and direct is None:
@@ -152,6 +153,7 @@ class PhysicsEncodedNet(nn.Module):
         self.integrator = integrator
         self.direct = direct
         self.output = output
+        self.context = tuple(context)
 
     @property
     def input_keys(self) -> tuple[str, ...]:
@@ -170,7 +172,9 @@ class PhysicsEncodedNet(nn.Module):
         for head in self.heads.values():
             out.update(head(z))
         if self.physics is not None:
-            env = {**batch, **out}
+            # the physics reads only declared context (e.g. temperature) and the model's own
+            # outputs: never a target that happens to share a name with a variable
+            env = {**{k: batch[k] for k in self.context}, **out}
             phys = self.physics(env)
             out[self.physics.output] = phys
             if self.physics_mode == "forward":
@@ -180,9 +184,9 @@ class PhysicsEncodedNet(nn.Module):
                     out["residual"] = res
                     core = core + res
                 out["core"] = core
-                out[self.output] = self._finish(core, env)
+                out[self.output] = self._finish(core, batch)
             else:
-                out[f"{self.output}_physics"] = self._finish(phys, env)
+                out[f"{self.output}_physics"] = self._finish(phys, batch)
         if self.direct is not None:
             out.update(self.direct(z))
         return out

@@ -45,6 +45,7 @@ class ProblemSpec:
     variables: dict[str, Stats]  # every named scalar (heads, targets) -> stats (1 column)
     output: str  # the prediction's name, e.g. "nee_next"
     integrator: IntegratorSpec | None = None
+    context: tuple[str, ...] = ()  # raw batch keys the physics block may read (e.g. "ta_k")
 
 
 @dataclass(frozen=True)
@@ -143,6 +144,7 @@ def build_model(
         residual_from=cfg.residual.source if cfg.residual else "latent",
         integrator=integrator,
         direct=direct,
+        context=problem.context,
     )
 
 

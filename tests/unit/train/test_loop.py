@@ -62,6 +62,7 @@ def problem(train, e0_mean=100.0, rb_mean=5.0):
         },
         output="nee_next",
         integrator=IntegratorSpec(state="nee_t", dt=0.5),
+        context=("ta_k",),
     )
 
 

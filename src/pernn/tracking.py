@@ -1,0 +1,236 @@
+"""MLflow as a side channel: runs, tags, params, per-epoch metrics and artifacts.
+
+Nothing in the pipeline reads MLflow back; DVC outputs are the source of truth and MLflow is
+where people compare runs. Layout: one experiment per case study (``nee``, ``steering``), one
+*parent* run per model variant and configuration, one *nested* run per seed. Tags carry what a
+user filters by: ``case_study``, ``model``, ablation flags (``physics``, ``physics_mode``,
+``residual``, ``layer``), ``seed``, ``tuned``, ``git_commit``, ``data_version``, ``dvc_stage``.
+
+Set ``tracking.enabled: false`` in params.yaml (or ``PERNN_TRACKING=0``) to switch it off; the
+tracking URI defaults to ``sqlite:///mlflow.db`` at the repository root (``$MLFLOW_TRACKING_URI``
+overrides it, e.g. for a server).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import subprocess
+import warnings
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pernn.config import PROJECT_ROOT, flatten
+
+log = logging.getLogger(__name__)
+
+PARENT_TAG = "pernn.role"
+GROUP_TAG = "pernn.group"
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    uri: str = "sqlite:///mlflow.db"
+    enabled: bool = True
+
+
+def resolve_uri(uri: str) -> str:
+    """``sqlite:///relative.db`` is taken relative to the repository root, so stages, tests
+    started elsewhere and the UI all see one store; ``$MLFLOW_TRACKING_URI`` wins."""
+    env = os.environ.get("MLFLOW_TRACKING_URI")
+    if env:
+        return env
+    prefix = "sqlite:///"
+    if uri.startswith(prefix) and not uri.startswith(prefix + "/"):
+        return prefix + str((PROJECT_ROOT / uri[len(prefix) :]).resolve())
+    return uri
+
+
+def git_commit(root: Path = PROJECT_ROOT) -> str:
+    """Current commit (with ``-dirty`` when the work tree has changes), or ``unknown``."""
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return f"{sha}-dirty" if dirty else sha
+
+
+def file_digest(*paths: str | Path, length: int = 12) -> str:
+    """Short content hash of input files: the ``data_version`` tag (same data, same tag)."""
+    h = hashlib.md5(usedforsecurity=False)
+    for p in paths:
+        with open(p, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()[:length]
+
+
+def config_digest(obj: Any, length: int = 10) -> str:
+    text = json.dumps(obj, sort_keys=True, default=str)
+    return hashlib.sha1(text.encode(), usedforsecurity=False).hexdigest()[:length]
+
+
+def _clean_params(params: Mapping[str, Any]) -> dict[str, str]:
+    flat = flatten(params)
+    # MLflow caps a param value at 6000 characters
+    return {
+        k: (json.dumps(v) if isinstance(v, list | dict) else str(v))[:6000]
+        for k, v in flat.items()
+    }
+
+
+class Run:
+    """A started MLflow run (or a no-op stand-in when tracking is off)."""
+
+    def __init__(self, run_id: str | None) -> None:
+        self.run_id = run_id
+
+    @property
+    def active(self) -> bool:
+        return self.run_id is not None
+
+    def log_params(self, params: Mapping[str, Any]) -> None:
+        if not self.active:
+            return
+        import mlflow
+
+        items = _clean_params(params)
+        keys = list(items)
+        for i in range(0, len(keys), 100):  # MLflow's batch limit
+            mlflow.log_params({k: items[k] for k in keys[i : i + 100]}, run_id=self.run_id)
+
+    def log_metrics(self, metrics: Mapping[str, float], step: int | None = None) -> None:
+        if not self.active:
+            return
+        import math
+
+        import mlflow
+
+        clean = {k: float(v) for k, v in metrics.items() if v is not None and math.isfinite(v)}
+        if clean:
+            mlflow.log_metrics(clean, step=step, run_id=self.run_id)
+
+    def set_tags(self, tags: Mapping[str, Any]) -> None:
+        if not self.active:
+            return
+        import mlflow
+
+        client = mlflow.MlflowClient()
+        for k, v in tags.items():
+            client.set_tag(str(self.run_id), k, str(v))
+
+    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
+        if not self.active:
+            return
+        import mlflow
+
+        mlflow.log_artifact(str(path), artifact_path=artifact_path, run_id=self.run_id)
+
+    def log_dict(self, obj: Any, name: str) -> None:
+        if not self.active:
+            return
+        import mlflow
+
+        mlflow.log_dict(obj, name, run_id=self.run_id)
+
+
+class Tracker:
+    """Starts runs in one experiment; finds or creates the parent run of a model variant."""
+
+    def __init__(self, cfg: TrackingConfig, experiment: str) -> None:
+        self.enabled = cfg.enabled and os.environ.get("PERNN_TRACKING", "1") != "0"
+        self.experiment = experiment
+        self.uri = resolve_uri(cfg.uri)
+        self._experiment_id: str | None = None
+        if self.enabled:
+            import mlflow
+
+            warnings.filterwarnings("ignore", message=".*noload.*")
+            mlflow.set_tracking_uri(self.uri)
+            exp = mlflow.set_experiment(experiment)
+            self._experiment_id = exp.experiment_id
+
+    def parent(self, name: str, group: str, tags: Mapping[str, Any]) -> Run:
+        """The parent run tagged ``group`` (created on first use, reused by later seeds)."""
+        if not self.enabled:
+            return Run(None)
+        import mlflow
+
+        client = mlflow.MlflowClient()
+        found = client.search_runs(
+            [str(self._experiment_id)],
+            filter_string=f"tags.`{PARENT_TAG}` = 'parent' and tags.`{GROUP_TAG}` = '{group}'",
+            max_results=1,
+            order_by=["attributes.start_time DESC"],
+        )
+        if found:
+            return Run(found[0].info.run_id)
+        run = client.create_run(
+            str(self._experiment_id),
+            run_name=name,
+            tags={PARENT_TAG: "parent", GROUP_TAG: group, **{k: str(v) for k, v in tags.items()}},
+        )
+        client.set_terminated(run.info.run_id, "FINISHED")
+        return Run(run.info.run_id)
+
+    @contextlib.contextmanager
+    def run(self, name: str, tags: Mapping[str, Any], parent: Run | None = None) -> Iterator[Run]:
+        """A run (nested under ``parent`` if given) that ends FINISHED, or FAILED on error."""
+        if not self.enabled:
+            yield Run(None)
+            return
+        import mlflow
+
+        client = mlflow.MlflowClient()
+        all_tags = {k: str(v) for k, v in tags.items()}
+        if parent is not None and parent.run_id is not None:
+            all_tags["mlflow.parentRunId"] = parent.run_id
+        created = client.create_run(str(self._experiment_id), run_name=name, tags=all_tags)
+        run_id = created.info.run_id
+        try:
+            yield Run(run_id)
+        except BaseException:
+            client.set_terminated(run_id, "FAILED")
+            raise
+        client.set_terminated(run_id, "FINISHED")
+
+    def log_model(
+        self,
+        run: Run,
+        model: Any,
+        input_example: Any,
+        name: str = "model",
+    ) -> None:
+        """Log a torch model with signature and input example (torch.export format)."""
+        if not run.active:
+            return
+        import mlflow
+        import mlflow.pytorch
+
+        with mlflow.start_run(run_id=run.run_id, nested=True):
+            mlflow.pytorch.log_model(
+                model,
+                name=name,
+                input_example=input_example,
+                pip_requirements=["torch==2.13.0"],
+            )
