@@ -73,6 +73,7 @@ GPP = "gpp_umol_m2_s"  # gross primary production = Reco - NEE, µmol m-2 s-1
 E0_SOURCE = "e0_source"  # where E0 came from (see pernn.flux.partition)
 RB_SOURCE = "rb_source"  # where rb came from: fitted window, interpolated, ...
 IS_NIGHT = "is_night"
+SW_IN_POT = "sw_in_pot_w_m2"  # potential (extraterrestrial) radiation, horizontal, W m-2
 
 # --- finite-difference targets (never across a gap) ---
 NEE_NEXT = "nee_next_umol_m2_s"  # NEE one step (30 min) later
