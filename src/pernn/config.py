@@ -7,6 +7,7 @@ names the key, not a silent default.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 import types
@@ -95,6 +96,51 @@ def flatten(data: Mapping[str, Any], prefix: str = "", sep: str = ".") -> dict[s
         else:
             out[name] = value
     return out
+
+
+def expand_variants(entries: Mapping[str, Any], where: str = "models") -> dict[str, Any]:
+    """Resolve ablations written as configuration: an entry ``{base: other, set: {...}}`` is a
+    deep copy of entry ``other`` (itself possibly a variant) with dotted keys replaced, e.g.
+    ``{base: pernn, set: {net.residual: null, net.encoder.layer: plain}}``.
+
+    >>> expand_variants({"a": {"x": {"y": 1, "z": 2}}, "b": {"base": "a", "set": {"x.y": 5}}})
+    {'a': {'x': {'y': 1, 'z': 2}}, 'b': {'x': {'y': 5, 'z': 2}}}
+    """
+    resolved: dict[str, Any] = {}
+
+    def resolve(name: str, chain: tuple[str, ...]) -> Any:
+        if name in resolved:
+            return resolved[name]
+        if name not in entries:
+            who = chain[-1] if chain else name
+            raise ConfigError(f"params.yaml: {where}: {who!r} is based on unknown {name!r}")
+        if name in chain:
+            raise ConfigError(f"params.yaml: {where}: circular base chain {[*chain, name]}")
+        entry = entries[name]
+        if isinstance(entry, Mapping) and "base" in entry:
+            extra = sorted(set(entry) - {"base", "set"})
+            if extra:
+                raise ConfigError(
+                    f"params.yaml: {where}.{name}: a variant has only 'base' and 'set', got {extra}"
+                )
+            out = copy.deepcopy(resolve(str(entry["base"]), (*chain, name)))
+            for dotted, value in (entry.get("set") or {}).items():
+                node = out
+                parts = str(dotted).split(".")
+                for part in parts[:-1]:
+                    if not isinstance(node.get(part), dict):
+                        raise ConfigError(
+                            f"params.yaml: {where}.{name}.set: {dotted!r} does not exist in "
+                            f"base {entry['base']!r}"
+                        )
+                    node = node[part]
+                node[parts[-1]] = copy.deepcopy(value)
+        else:
+            out = copy.deepcopy(entry)
+        resolved[name] = out
+        return out
+
+    return {name: resolve(name, ()) for name in entries}
 
 
 def _type_name(tp: Any) -> str:

@@ -65,3 +65,22 @@ def test_flatten():
         "a.c.d": [1, 2],
         "e": None,
     }
+
+
+def test_expand_variants_resolves_chains_and_rejects_bad_keys():
+    from pernn.config import expand_variants
+
+    entries = {
+        "pernn": {"net": {"encoder": {"layer": "skip"}, "residual": {"hidden": [8]}}},
+        "penn": {"base": "pernn", "set": {"net.residual": None}},
+        "penn_noskip": {"base": "penn", "set": {"net.encoder.layer": "plain"}},
+    }
+    out = expand_variants(entries)
+    assert out["penn_noskip"] == {"net": {"encoder": {"layer": "plain"}, "residual": None}}
+    assert out["pernn"]["net"]["residual"] == {"hidden": [8]}  # the base is not modified
+    with pytest.raises(ConfigError, match="does not exist in base"):
+        expand_variants({"a": {"x": 1}, "b": {"base": "a", "set": {"y.z": 1}}})
+    with pytest.raises(ConfigError, match="circular"):
+        expand_variants({"a": {"base": "b"}, "b": {"base": "a"}})
+    with pytest.raises(ConfigError, match="unknown 'c'"):
+        expand_variants({"a": {"base": "c"}})

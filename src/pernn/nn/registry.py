@@ -73,8 +73,6 @@ class NeuralModelConfig:
     physics_mode: Literal["forward", "loss_only"] = "forward"
     residual: ResidualConfig | None = None
     direct: HeadConfig | None = None  # direct prediction head (PINN, FCNN)
-    kind: Literal["neural"] = "neural"
-    description: str = ""
 
 
 def build_model(
