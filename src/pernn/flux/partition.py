@@ -145,6 +145,7 @@ def partition_nee(
     rb_src = np.full(n, RB_NONE, dtype=object)
     tables: list[pd.DataFrame] = []
     blocks_summary: dict[str, Any] = {}
+    merged_years: dict[str, list[str]] = {}
 
     record_block = _make_block("record", np.arange(n), local, minutes, step_min, spd)
     record_e0: dict[str, Any] | None = None
@@ -159,11 +160,14 @@ def partition_nee(
     if cfg.e0_scope == "record":
         blocks = [record_block]
     else:
-        years = local.dt.year.to_numpy()
-        blocks = [
-            _make_block(str(y), np.flatnonzero(years == y), local, minutes, step_min, spd)
-            for y in np.unique(years)
-        ]
+        groups = _year_groups(local.dt.year.to_numpy(), spd, 2 * cfg.e0_window_half_days + 1)
+        blocks = [_make_block(name, rows, local, minutes, step_min, spd) for name, rows in groups]
+        for name, rows in groups:
+            merged = sorted(set(local.dt.year.to_numpy()[rows].astype(str)) - {name})
+            if merged:
+                log.info("%s: year(s) %s shorter than one E0 window, partitioned with %s",
+                         source, merged, name)  # fmt: skip
+                merged_years[name] = merged
 
     for block in blocks:
         n_sample = int(sample[block.rows].sum())
@@ -210,6 +214,8 @@ def partition_nee(
             "n_night": int(is_night[block.rows].sum()),
             "n_night_valid": n_sample,
         }
+        if block.name in merged_years:
+            blocks_summary[block.name]["includes_years"] = merged_years[block.name]
 
     reco = lt.respiration(rb, e0, t_k, cfg.tref_k, cfg.t0_k)
     gpp = reco - nee
@@ -474,6 +480,23 @@ def _make_block(
     pos = np.round((minutes[rows] - origin_min) / step_min).astype(np.int64)
     day = (pos + 1) // spd
     return _Block(name, rows, pos, day, int((pos[-1] + 1) // spd), origin, step_min)
+
+
+def _year_groups(years: IntArray, spd: int, min_days: int) -> list[tuple[str, IntArray]]:
+    """Rows per calendar year; a first or last year with fewer rows than ``min_days`` days (a
+    stub, e.g. the one interval that an end-stamped file spills into the next year) is
+    partitioned with its neighbour, as it cannot hold one E0 window."""
+    names = [str(y) for y in np.unique(years)]
+    rows: list[IntArray] = [np.flatnonzero(years == int(y)) for y in names]
+    while len(rows) > 1 and rows[-1].size < min_days * spd:
+        stub = rows.pop()
+        names.pop()
+        rows[-1] = np.concatenate([rows[-1], stub])
+    while len(rows) > 1 and rows[0].size < min_days * spd:
+        stub = rows.pop(0)
+        names.pop(0)
+        rows[0] = np.concatenate([stub, rows[0]])
+    return list(zip(names, rows, strict=True))
 
 
 def _minutes(local: pd.Series) -> FloatArray:

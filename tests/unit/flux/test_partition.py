@@ -232,3 +232,17 @@ def test_bad_input_gives_data_errors(one_year: pd.DataFrame) -> None:
         part.partition_nee(shuffled, SITE, PartitionConfig(), "f")
     with pytest.raises(DataError, match="empty table"):
         part.partition_nee(one_year.iloc[:0], SITE, PartitionConfig(), "f")
+
+
+def test_stub_year_at_the_end_is_partitioned_with_its_neighbour(one_year: pd.DataFrame) -> None:
+    # an end-stamped file read as starts spills one interval into the next year
+    last = one_year.iloc[[-1]].copy()
+    for col in (schema.TIMESTAMP_START, schema.TIMESTAMP_END):
+        last[col] = last[col] + pd.Timedelta(minutes=30)
+    df = pd.concat([one_year, last], ignore_index=True)
+    df.attrs = one_year.attrs
+    res = part.partition_nee(df, SITE, PartitionConfig(), "x")
+    assert list(res.summary["blocks"]) == ["2015"]
+    assert res.summary["blocks"]["2015"]["includes_years"] == ["2016"]
+    assert res.table[schema.E0].iloc[-1] == res.summary["blocks"]["2015"]["e0_k"]
+    assert res.table[schema.RB_SOURCE].iloc[-1] == "extrapolated_nearest"
