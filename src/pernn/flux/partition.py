@@ -69,6 +69,7 @@ RB_WINDOW = "window_fit"
 RB_INTERPOLATED = "interpolated"
 RB_EXTRAPOLATED = "extrapolated_nearest"
 RB_NONE = "none"
+E0_NONE = "none"
 
 
 @dataclass(frozen=True)
@@ -140,7 +141,7 @@ def partition_nee(
     minutes = _minutes(local)
 
     e0 = np.full(n, np.nan)
-    e0_src = np.full(n, RB_NONE, dtype=object)
+    e0_src = np.full(n, E0_NONE, dtype=object)
     rb = np.full(n, np.nan)
     rb_src = np.full(n, RB_NONE, dtype=object)
     tables: list[pd.DataFrame] = []
