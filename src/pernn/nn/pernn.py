@@ -131,14 +131,14 @@ class PhysicsEncodedNet(nn.Module):
         super().__init__()
         if physics is None and direct is None:
             raise ValueError("a model needs a physics block or a direct prediction head")
-        if physics_mode == "forward" and physics is None:
-            raise ValueError("physics_mode='forward' needs a physics block")
+        if physics is None:
+            physics_mode = "loss_only"  # nothing to predict through: the direct head predicts
         if physics_mode == "forward" and direct is not None:
             raise ValueError(
                 "physics_mode='forward' predicts through physics: drop the direct head"
             )
         if physics_mode == "loss_only" and direct is None:
-            raise ValueError("physics_mode='loss_only' (PINN) needs a direct prediction head")
+            raise ValueError("physics_mode='loss_only' (PINN) and FCNN need a direct head")
         if residual is not None and physics_mode != "forward":
             raise ValueError(
                 "a residual block adds to the physics path: needs physics_mode=forward"

@@ -1,0 +1,25 @@
+"""train_nee: train one NEE model (network or tree) for one seed, with MLflow tracking."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pernn.nee.stages import run_train
+from pernn.stage import stage
+
+
+@stage
+def main(
+    model: Annotated[str, typer.Option(help="an entry of params nee_models")],
+    seed: Annotated[int, typer.Option(help="random seed (weights, batches)")],
+    out: Annotated[Path, typer.Option(help="model folder: model file + history.csv")],
+    metrics: Annotated[Path, typer.Option(help="training summary (JSON, a DVC metric)")],
+) -> None:
+    run_train(None, model, seed, out, metrics)
+
+
+if __name__ == "__main__":
+    typer.run(main)

@@ -1,0 +1,1 @@
+"""Baselines: tree regressors and the flux community's gap-fillers (MDS, persistence)."""

@@ -1,0 +1,1 @@
+"""The night-time NEE case study: data, models, training, evaluation and real gap-filling."""

@@ -1,0 +1,116 @@
+"""Typed params for the NEE case study (sections ``nee_data``, ``nee_models``, ``train_nee``,
+``nee_gaps``, ``evaluate_nee``, ``report_nee``)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pernn.config import expand_variants, from_dict, get_section, load_params
+from pernn.errors import ConfigError
+from pernn.nn.registry import NeuralModelConfig
+from pernn.train.loop import PhaseConfig, SchedulerConfig, TrainConfig
+
+
+@dataclass(frozen=True)
+class NeeDataConfig:
+    site: str
+    features: tuple[str, ...]  # model inputs besides NEE_t (raw units; normalised in the model)
+    processed_dir: Path = Path("data/processed/flux")
+
+
+@dataclass(frozen=True)
+class NeuralEntry:
+    net: NeuralModelConfig
+    schedule: str  # key into train_nee.schedules
+    kind: Literal["neural"] = "neural"
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class TreeEntry:
+    kind: Literal["random_forest", "xgboost"]
+    use_nee_t: bool = True  # False: a drivers-only regression, a real gap-filler
+    params: dict[str, Any] = field(default_factory=dict)  # passed to the estimator
+    description: str = ""
+
+
+ModelEntry = NeuralEntry | TreeEntry
+
+
+@dataclass(frozen=True)
+class TrainNeeConfig:
+    models: tuple[str, ...]  # trained and evaluated by `dvc repro` (the stage matrix)
+    seeds: tuple[int, ...]
+    schedules: dict[str, tuple[PhaseConfig, ...]]
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    loss_scale: Literal["standard", "raw"] = "standard"
+    grad_clip: float | None = None
+    scheduler: SchedulerConfig | None = None
+    threads: int = 1
+    log_model: bool = True  # log each seed's model to MLflow (signature + input example)
+
+    def train_config(self, schedule: str) -> TrainConfig:
+        if schedule not in self.schedules:
+            raise ConfigError(
+                f"params.yaml: train_nee.schedules has no {schedule!r}; "
+                f"have {sorted(self.schedules)}"
+            )
+        return TrainConfig(
+            phases=self.schedules[schedule],
+            batch_size=self.batch_size,
+            lr=self.lr,
+            weight_decay=self.weight_decay,
+            loss_scale=self.loss_scale,
+            grad_clip=self.grad_clip,
+            scheduler=self.scheduler,
+            threads=self.threads,
+        )
+
+
+@dataclass(frozen=True)
+class GapsConfig:
+    """Artificial gaps in the test period (see pernn.nee.gaps)."""
+
+    lengths_days: dict[str, float]  # label -> length, e.g. {"1d": 1, "1w": 7, "1m": 30, ...}
+    counts: dict[str, int]  # label -> how many gaps of that length
+    seed: int = 0
+    min_observed_fraction: float = 0.3  # of night half-hours in a gap with observed NEE
+    max_tries: int = 10000
+
+
+@dataclass(frozen=True)
+class EvaluateNeeConfig:
+    mmd_variant: Literal["standardised", "authors"] = "standardised"
+    kl_variant: Literal["smoothed", "authors"] = "smoothed"
+    reference_models: tuple[str, ...] = ("persistence", "mds", "partition_reco")
+    anchor_iterations: int = 5  # fixed-point steps for the Reco anchor (see pernn.nee.gaps)
+    mds: dict[str, float] = field(default_factory=dict)  # overrides of MDS tolerances
+
+
+def load_models(params: Mapping[str, Any] | None = None) -> dict[str, ModelEntry]:
+    """All entries of ``nee_models`` with variants (``base:`` + ``set:``) resolved."""
+    params = params or load_params()
+    raw = expand_variants(get_section(params, "nee_models"), where="nee_models")
+    out: dict[str, ModelEntry] = {}
+    for name, entry in raw.items():
+        kind = entry.get("kind") if isinstance(entry, Mapping) else None
+        if kind == "neural":
+            out[name] = from_dict(NeuralEntry, entry, where=f"nee_models.{name}")
+        elif kind in ("random_forest", "xgboost"):
+            out[name] = from_dict(TreeEntry, entry, where=f"nee_models.{name}")
+        else:
+            raise ConfigError(
+                f"params.yaml: nee_models.{name}: kind must be neural, random_forest or xgboost,"
+                f" got {kind!r}"
+            )
+    return out
+
+
+def load(name: str, cls: type[Any], params: Mapping[str, Any] | None = None) -> Any:
+    params = params or load_params()
+    return from_dict(cls, get_section(params, name), where=name)

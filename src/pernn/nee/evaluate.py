@@ -1,0 +1,154 @@
+"""Evaluate trained NEE models on the test split: one-step metrics (the paper's Table 3) and
+real gap-filling per gap length. Metric names: ``test/<metric>`` (NEE one step later),
+``test/<var>_mae`` for the intermediates, ``gap_<len>/<metric>`` (roll-out) and
+``gap_reco_<len>/<metric>`` (driver-only respiration estimate)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pernn import metrics
+from pernn.baselines.mds import MDSConfig
+from pernn.baselines.trees import TreeRegressor
+from pernn.nee import gaps as gapfill
+from pernn.nee.config import EvaluateNeeConfig, ModelEntry, NeuralEntry
+from pernn.nee.data import NeeSplit
+from pernn.nee.predictors import NeuralPredictor, Predictor, TreePredictor
+from pernn.nn.checkpoint import load_model
+
+log = logging.getLogger(__name__)
+
+INTERMEDIATES = {  # model output -> label batch key
+    "e0": "e0",
+    "rb": "rb",
+    "dta_dt": "dta_dt",
+    "dnee_dt_total": "dnee_dt",
+}
+
+
+def load_predictor(name: str, entry: ModelEntry, model_dir: Path) -> Predictor:
+    if isinstance(entry, NeuralEntry):
+        model, _ = load_model(model_dir / "model.pt")
+        return NeuralPredictor(name, model)
+    return TreePredictor(name, TreeRegressor.load(model_dir / "model.joblib"))
+
+
+def _arrays(split: NeeSplit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = split.tensors
+    return (
+        t["x"].numpy().astype(np.float64),
+        t["nee_t"].numpy().reshape(-1).astype(np.float64),
+        t["ta_k"].numpy().reshape(-1).astype(np.float64),
+    )
+
+
+def one_step(
+    predictor: Predictor, test: NeeSplit, cfg: EvaluateNeeConfig
+) -> tuple[dict[str, float], pd.DataFrame]:
+    """Test-split metrics of NEE_{t+1} and of the intermediate variables, and the predictions."""
+    x, nee_t, ta_k = _arrays(test)
+    out = predictor.outputs(x, nee_t, ta_k)
+    y = test.tensors["nee_next"].numpy().reshape(-1)
+    result = metrics.prefixed(
+        metrics.regression_metrics(
+            y,
+            out["nee_next"],
+            mmd_variant=cfg.mmd_variant,
+            kl_variant=cfg.kl_variant,
+        ),
+        "test",
+    )
+    result["test/mmd_authors"] = metrics.mmd(y, out["nee_next"], variant="authors")
+    result["test/kl_authors"] = metrics.kl_divergence(y, out["nee_next"], variant="authors")
+    frame = pd.DataFrame(
+        {
+            "timestamp": test.frame["timestamp_start"].to_numpy(),
+            "observed": y,
+            "predicted": out["nee_next"],
+        }
+    )
+    for key, label in INTERMEDIATES.items():
+        if key in out:
+            target = test.tensors[label].numpy().reshape(-1)
+            result[f"test/{label}_mae"] = metrics.mae(target, out[key])
+            result[f"test/{label}_r2"] = metrics.r2(target, out[key])
+            frame[f"{label}_pred"] = out[key]
+            frame[f"{label}_label"] = target
+    return result, frame
+
+
+def gap_fill(
+    predictor: Predictor,
+    table: pd.DataFrame,
+    gaps: list[gapfill.GapIndex],
+    features: tuple[str, ...],
+    nee_mean: float,
+    cfg: EvaluateNeeConfig,
+) -> tuple[dict[str, float], dict[str, pd.DataFrame]]:
+    """Roll-out (and, for models with a respiration estimate, driver-only) gap-filling."""
+    fills = {
+        "rollout": gapfill.fill_gaps(
+            predictor, table, gaps, features, nee_mean, "rollout", cfg.anchor_iterations
+        )
+    }
+    if predictor.has_reco:
+        fills["reco"] = gapfill.fill_gaps(
+            predictor, table, gaps, features, nee_mean, "reco", cfg.anchor_iterations
+        )
+    flat: dict[str, float] = {}
+    for mode, filled in fills.items():
+        for label, m in gapfill.gap_metrics(filled, cfg.mmd_variant, cfg.kl_variant).items():
+            prefix = f"gap_{label}" if mode == "rollout" else f"gap_reco_{label}"
+            flat.update(metrics.prefixed(m, prefix))
+    return flat, fills
+
+
+def reference_fill(
+    name: str, table: pd.DataFrame, gaps: list[gapfill.GapIndex], cfg: EvaluateNeeConfig
+) -> pd.DataFrame:
+    if name == "persistence":
+        return gapfill.fill_persistence(table, gaps)
+    if name == "mds":
+        return gapfill.fill_mds(table, gaps, MDSConfig(**cfg.mds))  # type: ignore[arg-type]
+    if name == "partition_reco":
+        return gapfill.fill_partition_reco(table, gaps)
+    raise ValueError(f"unknown reference gap-filler {name!r}")
+
+
+def reference_one_step(name: str, test: NeeSplit, cfg: EvaluateNeeConfig) -> dict[str, float]:
+    """One-step metrics of the references that have one: persistence (NEE_{t+1} = NEE_t) and
+    the partitioning's Reco at t+1 is not defined row-wise, so only persistence."""
+    if name != "persistence":
+        return {}
+    y = test.tensors["nee_next"].numpy().reshape(-1)
+    p = test.tensors["nee_t"].numpy().reshape(-1)
+    out = metrics.prefixed(
+        metrics.regression_metrics(y, p, mmd_variant=cfg.mmd_variant, kl_variant=cfg.kl_variant),
+        "test",
+    )
+    out["test/mmd_authors"] = metrics.mmd(y, p, variant="authors")
+    out["test/kl_authors"] = metrics.kl_divergence(y, p, variant="authors")
+    return out
+
+
+def aggregate_seeds(per_seed: Mapping[int, Mapping[str, float]]) -> dict[str, dict[str, float]]:
+    """``{metric: {"mean": .., "sd": .., "n": ..}}`` over seeds."""
+    keys = sorted({k for m in per_seed.values() for k in m})
+    out: dict[str, dict[str, float]] = {}
+    for k in keys:
+        vals = [float(m[k]) for m in per_seed.values() if k in m]
+        mean, sd = metrics.mean_sd(vals)
+        out[k] = {"mean": mean, "sd": sd, "n": float(len(vals))}
+    return out
+
+
+def flat_summary(agg: Mapping[str, Mapping[str, float]]) -> dict[str, Any]:
+    return {f"{k}_mean": v["mean"] for k, v in agg.items()} | {
+        f"{k}_sd": v["sd"] for k, v in agg.items()
+    }

@@ -1,0 +1,190 @@
+"""The NEE stages as library functions (called by ``pipelines/*_nee.py`` and ``pernn nee``)."""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from pernn import io
+from pernn.config import flatten, from_dict, get_section, load_params, to_dict
+from pernn.errors import ConfigError
+from pernn.nee import config as nc
+from pernn.nee import evaluate as ev
+from pernn.nee import gaps as gapfill
+from pernn.nee.data import load_splits, read_model_table, site_dir
+from pernn.nee.train import TrainContext, model_tags, parent_group, train_one
+from pernn.tracking import Tracker, TrackingConfig, file_digest, git_commit
+
+log = logging.getLogger(__name__)
+
+EXPERIMENT = "nee"
+
+
+def _tracker(params: Mapping[str, Any]) -> Tracker:
+    cfg = from_dict(TrackingConfig, params.get("tracking", {}), where="tracking")
+    return Tracker(cfg, EXPERIMENT)
+
+
+def data_version(data_cfg: nc.NeeDataConfig) -> str:
+    d = site_dir(data_cfg)
+    return file_digest(*(d / f"{s}.parquet" for s in ("train", "val", "test")))
+
+
+def _entry(params: Mapping[str, Any], model: str) -> nc.ModelEntry:
+    entries = nc.load_models(params)
+    if model not in entries:
+        raise ConfigError(f"params.yaml: nee_models has no {model!r}; have {sorted(entries)}")
+    return entries[model]
+
+
+def run_gaps(params: Mapping[str, Any] | None, out: Path) -> pd.DataFrame:
+    """Place the artificial gaps in the test period (stage ``gaps_nee``)."""
+    params = params or load_params()
+    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+    cfg: nc.GapsConfig = nc.load("nee_gaps", nc.GapsConfig, params)
+    gaps = gapfill.place_gaps(read_model_table(data_cfg), cfg)
+    io.write_parquet(gaps, out)
+    log.info("placed %d gaps: %s", len(gaps), gaps["label"].value_counts().to_dict())
+    return gaps
+
+
+def run_train(
+    params: Mapping[str, Any] | None,
+    model: str,
+    seed: int,
+    out_dir: Path,
+    metrics_path: Path | None = None,
+) -> dict[str, Any]:
+    """Train one model for one seed (stage ``train_nee``); the summary goes to ``metrics_path``
+    (default: ``train.json`` in the model folder)."""
+    params = params or load_params()
+    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    entry = _entry(params, model)
+    splits = load_splits(data_cfg)
+    physics = get_section(params, "physics") if "physics" in params else {}
+    ctx = TrainContext(
+        data_version=data_version(data_cfg),
+        git_commit=git_commit(),
+        dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"train_nee@{model}-{seed}"),
+    )
+    log_params = flatten(
+        {
+            "model": to_dict(entry),
+            "nee_data": to_dict(data_cfg),
+            "train": {k: v for k, v in to_dict(train_cfg).items() if k != "schedules"},
+            "schedule": to_dict(train_cfg.schedules.get(getattr(entry, "schedule", ""), ())),
+            "physics": physics,
+            "seed": seed,
+        }
+    )
+    summary = train_one(
+        model, entry, splits, train_cfg, physics, seed, out_dir, _tracker(params), ctx, log_params
+    )
+    io.write_json(summary, metrics_path or train_metrics_path(out_dir.parent.parent, model, seed))
+    return summary
+
+
+def train_metrics_path(metrics_root: Path, model: str, seed: int) -> Path:
+    return metrics_root / model / f"seed_{seed}" / "train.json"
+
+
+def run_evaluate(
+    params: Mapping[str, Any] | None,
+    model: str,
+    models_root: Path,
+    gaps_path: Path,
+    out_dir: Path,
+    metrics_path: Path,
+    train_metrics_root: Path | None = None,
+) -> dict[str, Any]:
+    """One-step and gap-filling evaluation of every seed of ``model`` (stage ``evaluate_nee``)."""
+    params = params or load_params()
+    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
+    entry = _entry(params, model)
+    splits = load_splits(data_cfg)
+    table = read_model_table(data_cfg)
+    gaps = gapfill.index_gaps(table, io.read_parquet(gaps_path))
+    nee_mean = float(splits["train"].tensors["nee_next"].mean())
+    tracker = _tracker(params)
+    per_seed: dict[int, dict[str, float]] = {}
+    run_ids: dict[int, str | None] = {}
+    with io.atomic_dir(out_dir) as tmp:
+        for seed in train_cfg.seeds:
+            seed_dir = models_root / model / f"seed_{seed}"
+            predictor = ev.load_predictor(model, entry, seed_dir)
+            one, preds = ev.one_step(predictor, splits["test"], cfg)
+            gap, fills = ev.gap_fill(predictor, table, gaps, data_cfg.features, nee_mean, cfg)
+            per_seed[seed] = {**one, **gap}
+            io.write_parquet(preds, tmp / f"test_predictions_seed_{seed}.parquet")
+            for mode, frame in fills.items():
+                io.write_parquet(frame, tmp / f"gapfill_{mode}_seed_{seed}.parquet")
+            train_summary = io.read_json(
+                train_metrics_path(train_metrics_root or models_root, model, seed)
+            )
+            run_ids[seed] = train_summary.get("run_id")
+            log.info(
+                "%s seed %d: test MAE %.3f R2 %.3f", model, seed, one["test/mae"], one["test/r2"]
+            )
+    agg = ev.aggregate_seeds(per_seed)
+    result = {"model": model, "seeds": {str(k): v for k, v in per_seed.items()}, "summary": agg}
+    io.write_json(result, metrics_path)
+    if tracker.enabled:
+        from pernn.tracking import Run
+
+        for seed, run_id in run_ids.items():
+            if run_id:
+                Run(run_id).log_metrics(per_seed[seed])
+        ctx = TrainContext(data_version=data_version(data_cfg), git_commit=git_commit())
+        tags = {
+            "case_study": "nee",
+            **model_tags(model, entry),
+            "tuned": "false",
+            "git_commit": ctx.git_commit,
+            "data_version": ctx.data_version,
+        }
+        parent = tracker.parent(model, parent_group(model, entry, train_cfg, ctx), tags)
+        parent.log_metrics({k: v["mean"] for k, v in agg.items()})
+        parent.log_metrics({f"{k}_sd": v["sd"] for k, v in agg.items()})
+        parent.set_tags({"n_seeds": len(per_seed)})
+    return result
+
+
+def run_reference(
+    params: Mapping[str, Any] | None, gaps_path: Path, out_dir: Path, metrics_path: Path
+) -> dict[str, Any]:
+    """Persistence, MDS and the partitioning's Reco on the same gaps (stage
+    ``evaluate_nee_reference``)."""
+    params = params or load_params()
+    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+    cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
+    splits = load_splits(data_cfg)
+    table = read_model_table(data_cfg)
+    gaps = gapfill.index_gaps(table, io.read_parquet(gaps_path))
+    results: dict[str, Any] = {}
+    tracker = _tracker(params)
+    with io.atomic_dir(out_dir) as tmp:
+        for name in cfg.reference_models:
+            filled = ev.reference_fill(name, table, gaps, cfg)
+            io.write_parquet(filled, tmp / f"gapfill_{name}.parquet")
+            flat = ev.reference_one_step(name, splits["test"], cfg)
+            for label, m in gapfill.gap_metrics(filled, cfg.mmd_variant, cfg.kl_variant).items():
+                flat.update({f"gap_{label}/{k}": v for k, v in m.items()})
+            results[name] = flat
+            tags = {
+                "case_study": "nee",
+                "model": name,
+                "family": "reference",
+                "git_commit": git_commit(),
+            }
+            with tracker.run(name, tags) as run:
+                run.log_metrics(flat)
+    io.write_json(results, metrics_path)
+    return results

@@ -1,0 +1,44 @@
+import copy
+
+import pytest
+
+from pernn.config import load_params
+from pernn.nee import synthetic
+
+
+@pytest.fixture(scope="session")
+def processed_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("processed")
+    synthetic.write_processed(root, site="SYN", days=200, seed=3)
+    return root
+
+
+def make_small_params(processed_root):
+    """The real params.yaml, made tiny: synthetic site, few epochs, one seed, small forests."""
+    params = copy.deepcopy(load_params())
+    params["nee_data"] = {
+        "site": "SYN",
+        "processed_dir": str(processed_root),
+        "features": list(synthetic.FEATURES),
+    }
+    t = params["train_nee"]
+    t["seeds"] = [0]
+    t["log_model"] = False
+    for phases in t["schedules"].values():
+        for ph in phases:
+            ph["epochs"] = 3
+    for name in ("rf", "xgb"):
+        params["nee_models"][name]["params"]["n_estimators"] = 20
+    params["nee_gaps"] = {
+        "lengths_days": {"1d": 1, "1w": 7},
+        "counts": {"1d": 4, "1w": 2},
+        "seed": 1,
+        "min_observed_fraction": 0.3,
+    }
+    params["tracking"] = {"uri": "sqlite:///unused.db", "enabled": False}
+    return params
+
+
+@pytest.fixture
+def small_params(processed_root):
+    return make_small_params(processed_root)

@@ -1,0 +1,47 @@
+"""MLflow logging against a temporary store: parent per model, nested run per seed."""
+
+import mlflow
+import pytest
+
+from pernn.nee import stages
+from tests.unit.nee.conftest import make_small_params
+
+
+@pytest.fixture
+def mlflow_store(tmp_path, monkeypatch):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.setenv("MLFLOW_DISABLE_TELEMETRY", "true")
+    monkeypatch.chdir(tmp_path)  # artifacts land under the temporary directory
+    return uri
+
+
+def test_seeds_nest_under_one_parent_with_tags_params_metrics_and_model(
+    processed_root, tmp_path, mlflow_store
+):
+    params = make_small_params(processed_root)
+    params["tracking"] = {"uri": "sqlite:///ignored.db", "enabled": True}
+    params["train_nee"]["log_model"] = True
+    for seed in (0, 1):
+        stages.run_train(params, "penn", seed, tmp_path / "models" / "penn" / f"seed_{seed}")
+    client = mlflow.MlflowClient(tracking_uri=mlflow_store)
+    exp = client.get_experiment_by_name("nee")
+    runs = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs if r.data.tags.get("pernn.role") == "parent"]
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId")]
+    assert len(parents) == 1 and len(children) == 2
+    parent = parents[0]
+    assert {c.data.tags["mlflow.parentRunId"] for c in children} == {parent.info.run_id}
+    child = children[0]
+    tags = child.data.tags
+    assert (
+        tags["model"] == "penn" and tags["residual"] == "no" and tags["physics"] == "lloyd_taylor"
+    )
+    assert tags["case_study"] == "nee" and tags["seed"] in ("0", "1") and tags["git_commit"]
+    assert child.data.params["seed"] in ("0", "1")
+    assert child.data.params["model.net.encoder.layer"] == "skip"
+    assert child.data.metrics["val/nee_next_mae"] > 0 and child.data.metrics["parameters"] > 0
+    history = client.get_metric_history(child.info.run_id, "train/loss")
+    assert len(history) >= 2  # one point per epoch
+    logged = mlflow.pytorch.load_model(f"runs:/{child.info.run_id}/model")
+    assert logged is not None
