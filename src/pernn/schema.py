@@ -64,6 +64,38 @@ H_QC = "h_qc"
 LE_QC = "le_qc"
 TAU_QC = "tau_qc"
 FLUX_QC_COLUMNS: tuple[str, ...] = (NEE_QC, H_QC, LE_QC, TAU_QC)
+QC_OF: dict[str, str] = {NEE: NEE_QC, H: H_QC, LE: LE_QC, TAU: TAU_QC}  # value -> its flag
+
+# --- the canonical flux table (written by pernn.flux.readers, see docs/flux.md) ---
+FLUX_TABLE_COLUMNS: tuple[str, ...] = (
+    TIMESTAMP_START,
+    TIMESTAMP_END,
+    SITE_ID,
+    *FLUX_COLUMNS,
+    *FLUX_QC_COLUMNS,
+)
+TIMESTAMP_UNIT = "us"  # datetime64[us, UTC+hh:mm] (pandas 3's default resolution)
+QC_DTYPE = "Int8"
+MISSING_CODE = -9999.0  # missing-value code of AmeriFlux, FLUXNET, europe-fluxdata, REddyProc
+SITE_ATTR = "site"  # DataFrame.attrs key (and parquet metadata) holding SiteMeta as a dict
+SOURCE_ATTR = "source_file"  # DataFrame.attrs key: the raw file a table was read from
+
+# Physical plausibility limits (inclusive), in the canonical units. validate_flux warns about
+# values outside them (and stops when too many are: a unit error); clean_flux sets them missing.
+PHYSICAL_RANGES: dict[str, tuple[float, float]] = {
+    NEE: (-60.0, 60.0),
+    TA: (-50.0, 60.0),
+    SW_IN: (-50.0, 1500.0),
+    VPD: (0.0, 100.0),
+    RH: (0.0, 110.0),
+    USTAR: (0.0, 5.0),
+    TS1: (-50.0, 70.0),
+    TS2: (-50.0, 70.0),
+    H: (-500.0, 1000.0),
+    LE: (-500.0, 1200.0),
+    TAU: (-10.0, 10.0),
+    PA: (50.0, 110.0),
+}
 
 # --- partitioning outputs ---
 E0 = "e0_k"  # Lloyd-Taylor temperature sensitivity, K
@@ -81,6 +113,7 @@ TA_NEXT = "ta_next_degc"
 DNEE_DT = "dnee_dt_umol_m2_s_per_h"  # right-sided difference (NEE[t+1]-NEE[t]) / dt, per hour
 DTA_DT = "dta_dt_k_per_h"  # right-sided difference of air temperature, K (= °C) per hour
 TARGET_VALID = "target_valid"  # True where next row is exactly one step later and both valid
+IS_NIGHT_NEXT = "is_night_next"  # is_night of the next row (NA where it is not one step later)
 STEP_HOURS = STEP_MINUTES / 60.0
 
 # --- time features ---
@@ -90,6 +123,8 @@ MONTH = "month"
 SEASON = "season"
 DAY_OF_WEEK = "day_of_week"
 SPLIT = "split"  # "train" | "val" | "test" | "none"
+SPLITS: tuple[str, ...] = ("train", "val", "test", "none")
+IN_MODEL_SUBSET = "in_model_subset"  # row used for modelling (valid target, night if asked)
 
 
 def degc_to_k(t_degc: float) -> float:
@@ -101,6 +136,52 @@ def k_to_degc(t_k: float) -> float:
 
 
 KPA_TO_HPA = 10.0
+
+# fmt: off
+_UNIT_ALIASES: dict[str, str] = {
+    "degc": "°C", "°c": "°C", "c": "°C", "celsius": "°C", "degreesc": "°C", "degreec": "°C",
+    "k": "K", "kelvin": "K",
+    "hpa": "hPa", "mbar": "hPa", "mb": "hPa", "kpa": "kPa", "pa": "Pa",
+    "umolm-2s-1": "µmol m-2 s-1", "umol/m2/s": "µmol m-2 s-1", "umolm^-2s^-1": "µmol m-2 s-1",
+    "wm-2": "W m-2", "w/m2": "W m-2", "wm^-2": "W m-2",
+    "ms-1": "m s-1", "m/s": "m s-1", "ms^-1": "m s-1",
+    "%": "%", "percent": "%",
+    "kgm-1s-2": "kg m-1 s-2", "kg/m/s2": "kg m-1 s-2", "nm-2": "kg m-1 s-2", "n/m2": "kg m-1 s-2",
+}
+# fmt: on
+# (from, to) -> (scale, offset): to = from * scale + offset
+_UNIT_CONVERSIONS: dict[tuple[str, str], tuple[float, float]] = {
+    ("kPa", "hPa"): (KPA_TO_HPA, 0.0),
+    ("Pa", "hPa"): (0.01, 0.0),
+    ("hPa", "kPa"): (1.0 / KPA_TO_HPA, 0.0),
+    ("Pa", "kPa"): (0.001, 0.0),
+    ("K", "°C"): (1.0, -ZERO_CELSIUS_K),
+    ("°C", "K"): (1.0, ZERO_CELSIUS_K),
+}
+
+
+def normalise_unit(unit: str) -> str:
+    """A unit as written in a file header (``degC``, ``umolm-2s-1``, ``W/m2``) -> the spelling
+    used in :data:`FLUX_COLUMNS`; unknown spellings are returned stripped, unchanged.
+
+    >>> normalise_unit("umolm-2s-1"), normalise_unit("deg C"), normalise_unit("kPa")
+    ('µmol m-2 s-1', '°C', 'kPa')
+    """
+    key = unit.strip().lower().replace(" ", "").replace("µ", "u").replace("μ", "u")
+    return _UNIT_ALIASES.get(key, unit.strip())
+
+
+def unit_conversion(from_unit: str, to_unit: str) -> tuple[float, float] | None:
+    """``(scale, offset)`` with ``to = from * scale + offset``, ``(1, 0)`` for the same unit,
+    ``None`` when no conversion is known.
+
+    >>> unit_conversion("kPa", "hPa"), unit_conversion("W/m2", "W m-2")
+    ((10.0, 0.0), (1.0, 0.0))
+    """
+    a, b = normalise_unit(from_unit), normalise_unit(to_unit)
+    if a == b:
+        return (1.0, 0.0)
+    return _UNIT_CONVERSIONS.get((a, b))
 
 
 @dataclass(frozen=True)
