@@ -188,3 +188,37 @@ def run_reference(
                 run.log_metrics(flat)
     io.write_json(results, metrics_path)
     return results
+
+
+def run_report(
+    params: Mapping[str, Any] | None,
+    metrics_root: Path,
+    results_root: Path,
+    models_root: Path,
+    gaps_path: Path,
+    out_md: Path,
+    out_dir: Path,
+    summary_path: Path,
+) -> str:
+    """``reports/nee.md`` with tables (Markdown, CSV, LaTeX) and figures (stage ``report_nee``)."""
+    from pernn.nee import report
+
+    params = params or load_params()
+    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    cfg = from_dict(report.ReportNeeConfig, params.get("report_nee", {}), where="report_nee")
+    inp = report.load_inputs(
+        train_cfg.models, metrics_root, metrics_root / "reference.json", gaps_path
+    )
+    table = read_model_table(data_cfg)
+    test = table.loc[table["split"] == "test", "timestamp_start"]
+    context = {
+        "site": data_cfg.site,
+        "test_period": f"{test.min():%Y-%m-%d} to {test.max():%Y-%m-%d}" if len(test) else "–",
+        "data_version": data_version(data_cfg),
+        "git_commit": git_commit(),
+    }
+    figs = report.figures(inp, cfg, results_root, models_root, gaps_path, out_dir)
+    text = report.write_report(inp, cfg, figs, out_md, out_dir, context)
+    io.write_json(report.summary_metrics(inp), summary_path)
+    return text

@@ -102,3 +102,70 @@ def test_reference_gap_fillers(trained):
     # the generated night NEE is Lloyd-Taylor + noise: the partitioning's Reco is near-perfect
     assert res["partition_reco"]["gap_1w/mae"] < res["persistence"]["gap_1w/mae"]
     assert res["mds"]["gap_1w/mae"] < res["persistence"]["gap_1w/mae"]
+
+
+def test_report_has_every_row_and_the_paper_beside_ours(trained):
+    params, root, _ = trained
+    metrics_root, results = root / "m", root / "results"
+    for model in params["train_nee"]["models"]:
+        stages.run_evaluate(
+            params,
+            model,
+            root / "models",
+            root / "gaps.parquet",
+            results / model,
+            metrics_root / model / "eval.json",
+            root / "models",
+        )
+        # the report reads the training summaries next to the evaluation metrics
+        d = metrics_root / model / "seed_0"
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "train.json").write_text(
+            (root / "models" / model / "seed_0" / "train.json").read_text()
+        )
+    stages.run_reference(
+        params, root / "gaps.parquet", results / "reference", metrics_root / "reference.json"
+    )
+    out = root / "reports" / "nee.md"
+    text = stages.run_report(
+        params,
+        metrics_root,
+        results,
+        root / "models",
+        root / "gaps.parquet",
+        out,
+        root / "reports" / "nee",
+        root / "reports" / "nee_summary.json",
+    )
+    for row in (
+        "PERNN",
+        "PERNN-NoSkip",
+        "PENN",
+        "PENN-NoSkip",
+        "PINN",
+        "FCNN",
+        "RF",
+        "XGB",
+        "Persistence",
+        "MDS",
+        "RF (drivers only)",
+        "PERNN (Reco, driver-only)",
+    ):
+        assert f"| {row} |" in text, row
+    assert "| 0.866 |" in text  # the paper's PERNN MAE sits beside ours
+    for f in (
+        "table3.md",
+        "table3.csv",
+        "table3.tex",
+        "gaps_mae.csv",
+        "gap_1d.png",
+        "gap_1w.png",
+        "trace_1w.csv",
+        "learning_curves.png",
+        "physics_vs_observed.png",
+    ):
+        assert (root / "reports" / "nee" / f).exists(), f
+    csv = pd.read_csv(root / "reports" / "nee" / "table3.csv")
+    row = csv[csv["model"] == "PERNN"].iloc[0]
+    assert row["test/mae_paper"] == 0.866
+    assert row["test/mae_diff"] == pytest.approx(row["test/mae_mean"] - 0.866)

@@ -1,0 +1,162 @@
+"""Report tables shared by the case studies: ours (mean ± sd over seeds) beside the paper's.
+
+A :class:`Table` holds rows of cells; it renders to Markdown (for ``reports/*.md``), CSV (raw
+numbers: one column per statistic) and LaTeX (booktabs).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from pernn import io
+
+
+def fmt(value: float | None, digits: int = 3) -> str:
+    """Significant-digit formatting that keeps small metrics readable (3.1e-05, 0.0521, 871)."""
+    if value is None or not math.isfinite(value):
+        return "–"
+    if value == 0:
+        return "0"
+    mag = abs(value)
+    if mag >= 1000 or mag < 1e-3:
+        return f"{value:.{digits - 1}e}"
+    decimals = max(0, digits - 1 - math.floor(math.log10(mag)))
+    return f"{value:.{decimals}f}"
+
+
+def fmt_mean_sd(mean: float | None, sd: float | None, digits: int = 3) -> str:
+    if mean is None or not math.isfinite(mean):
+        return "–"
+    if sd is None or not math.isfinite(sd):
+        return fmt(mean, digits)
+    return f"{fmt(mean, digits)} ± {fmt(sd, 2)}"
+
+
+@dataclass
+class Column:
+    key: str  # metric key in the per-row statistics
+    title: str
+    paper: Mapping[str, float] = field(default_factory=dict)  # row name -> the paper's value
+    lower_is_better: bool = True
+
+
+@dataclass
+class Table:
+    """Rows are (name, {metric: {"mean": .., "sd": ..}})."""
+
+    columns: list[Column]
+    rows: Sequence[tuple[str, Mapping[str, Mapping[str, float]]]]
+    caption: str = ""
+
+    def _stat(self, stats: Mapping[str, Mapping[str, float]], key: str) -> tuple[float, float]:
+        s = stats.get(key)
+        if s is None:
+            return math.nan, math.nan
+        mean, sd = s.get("mean"), s.get("sd")
+        return (
+            float(mean) if mean is not None else math.nan,
+            float(sd) if sd is not None else math.nan,
+        )
+
+    def frame(self) -> pd.DataFrame:
+        """One row per model: ``<key>_mean``, ``<key>_sd``, ``<key>_paper``, ``<key>_diff``."""
+        records = []
+        for name, stats in self.rows:
+            rec: dict[str, object] = {"model": name}
+            for c in self.columns:
+                mean, sd = self._stat(stats, c.key)
+                rec[f"{c.key}_mean"], rec[f"{c.key}_sd"] = mean, sd
+                if c.paper:
+                    paper = c.paper.get(name, math.nan)
+                    rec[f"{c.key}_paper"] = paper
+                    rec[f"{c.key}_diff"] = mean - paper
+            records.append(rec)
+        return pd.DataFrame.from_records(records)
+
+    def markdown(self) -> str:
+        head = ["model"]
+        for c in self.columns:
+            head.append(c.title)
+            if c.paper:
+                head += [f"{c.title} paper", "Δ"]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        best = self._best()
+        for name, stats in self.rows:
+            cells = [name]
+            for c in self.columns:
+                mean, sd = self._stat(stats, c.key)
+                text = fmt_mean_sd(mean, sd)
+                if best.get(c.key) == name:
+                    text = f"**{text}**"
+                cells.append(text)
+                if c.paper:
+                    paper = c.paper.get(name, math.nan)
+                    cells += [fmt(paper), fmt(mean - paper) if math.isfinite(paper) else "–"]
+            lines.append("| " + " | ".join(cells) + " |")
+        out = "\n".join(lines)
+        return f"{out}\n\n{self.caption}\n" if self.caption else out + "\n"
+
+    def _best(self) -> dict[str, str]:
+        best: dict[str, str] = {}
+        for c in self.columns:
+            values = [(self._stat(s, c.key)[0], n) for n, s in self.rows]
+            values = [(v, n) for v, n in values if math.isfinite(v)]
+            if values:
+                pick = min(values) if c.lower_is_better else max(values)
+                best[c.key] = pick[1]
+        return best
+
+    def latex(self) -> str:
+        cols = ["model"]
+        for c in self.columns:
+            cols.append(c.title)
+            if c.paper:
+                cols.append(f"{c.title} (paper)")
+        lines = [
+            "\\begin{tabular}{l" + "r" * (len(cols) - 1) + "}",
+            "\\toprule",
+            " & ".join(_tex(c) for c in cols) + " \\\\",
+            "\\midrule",
+        ]
+        for name, stats in self.rows:
+            cells = [_tex(name)]
+            for c in self.columns:
+                mean, sd = self._stat(stats, c.key)
+                cells.append(_tex(fmt_mean_sd(mean, sd)).replace("±", "$\\pm$"))
+                if c.paper:
+                    cells.append(fmt(c.paper.get(name, math.nan)).replace("–", "--"))
+            lines.append(" & ".join(cells) + " \\\\")
+        lines += ["\\bottomrule", "\\end{tabular}"]
+        return "\n".join(lines) + "\n"
+
+    def write(self, stem: Path) -> list[Path]:
+        """``stem.md``, ``stem.csv`` and ``stem.tex``."""
+        paths = [
+            io.write_text(self.markdown(), stem.with_suffix(".md")),
+            io.write_csv(self.frame(), stem.with_suffix(".csv"), index=False),
+            io.write_text(self.latex(), stem.with_suffix(".tex")),
+        ]
+        return paths
+
+
+def _tex(text: str) -> str:
+    return (
+        text.replace("_", "\\_").replace("%", "\\%").replace("–", "--").replace("Δ", "$\\Delta$")
+    )
+
+
+def seeds_stats(per_seed: Sequence[Mapping[str, float]]) -> dict[str, dict[str, float]]:
+    """Mean and sd over seeds for every key (same as the evaluate stage's summary)."""
+    from pernn.metrics import mean_sd
+
+    keys = sorted({k for m in per_seed for k in m})
+    out = {}
+    for k in keys:
+        mean, sd = mean_sd([m[k] for m in per_seed if k in m])
+        out[k] = {"mean": mean, "sd": sd}
+    return out
