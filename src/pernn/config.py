@@ -121,7 +121,8 @@ def expand_variants(entries: Mapping[str, Any], where: str = "models") -> dict[s
             extra = sorted(set(entry) - {"base", "set"})
             if extra:
                 raise ConfigError(
-                    f"params.yaml: {where}.{name}: a variant has only 'base' and 'set', got {extra}"
+                    f"params.yaml: {where}.{name}: a variant has only 'base' and 'set', "
+                    f"got {extra}"
                 )
             out = copy.deepcopy(resolve(str(entry["base"]), (*chain, name)))
             for dotted, value in (entry.get("set") or {}).items():
