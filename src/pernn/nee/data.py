@@ -94,9 +94,10 @@ def to_split(df: pd.DataFrame, features: tuple[str, ...]) -> NeeSplit:
     return NeeSplit(keep, tensors)
 
 
-def load_splits(cfg: NeeDataConfig) -> dict[str, NeeSplit]:
+def load_splits(cfg: NeeDataConfig, splits: tuple[str, ...] = SPLITS) -> dict[str, NeeSplit]:
+    """The usable rows of each split (training never needs to open the test file)."""
     out = {}
-    for split in SPLITS:
+    for split in splits:
         s = to_split(read_split(cfg, split), cfg.features)
         if len(s) == 0:
             raise DataError(

@@ -65,21 +65,21 @@ class Inputs:
     seeds: list[int]
 
 
-def load_inputs(
-    models: Sequence[str], metrics_root: Path, reference_path: Path, gaps_path: Path
-) -> Inputs:
+def load_inputs(models: Sequence[str], metrics_root: Path, gaps_path: Path) -> Inputs:
+    """Read ``metrics_root/eval/<model>.json``, ``metrics_root/train/<model>/seed_<k>.json``
+    and ``metrics_root/reference.json`` (the evaluation stages' outputs)."""
     summaries, parameters, seeds = {}, {}, set()
     for m in models:
-        ev = io.read_json(metrics_root / m / "eval.json")
+        ev = io.read_json(metrics_root / "eval" / f"{m}.json")
         summaries[m] = ev["summary"]
         seeds |= {int(s) for s in ev["seeds"]}
-        train = io.read_json(
-            metrics_root / m / f"seed_{min(int(s) for s in ev['seeds'])}" / "train.json"
-        )
+        first = min(int(s) for s in ev["seeds"])
+        train = io.read_json(metrics_root / "train" / m / f"seed_{first}.json")
         parameters[m] = int(train["parameters"]["total"])
     gaps = io.read_parquet(gaps_path)
     labels = list(dict.fromkeys(gaps.sort_values("length_days")["label"]))
-    return Inputs(summaries, io.read_json(reference_path), parameters, labels, sorted(seeds))
+    reference = io.read_json(metrics_root / "reference.json")
+    return Inputs(summaries, reference, parameters, labels, sorted(seeds))
 
 
 def _single(values: Mapping[str, float]) -> dict[str, dict[str, float]]:

@@ -31,8 +31,9 @@ def _tracker(params: Mapping[str, Any]) -> Tracker:
 
 
 def data_version(data_cfg: nc.NeeDataConfig) -> str:
+    """Digest of the data a model learns from (train and validation tables)."""
     d = site_dir(data_cfg)
-    return file_digest(*(d / f"{s}.parquet" for s in ("train", "val", "test")))
+    return file_digest(*(d / f"{s}.parquet" for s in ("train", "val")))
 
 
 def _entry(params: Mapping[str, Any], model: str) -> nc.ModelEntry:
@@ -61,12 +62,12 @@ def run_train(
     metrics_path: Path | None = None,
 ) -> dict[str, Any]:
     """Train one model for one seed (stage ``train_nee``); the summary goes to ``metrics_path``
-    (default: ``train.json`` in the model folder)."""
+    (default: ``seed_<k>.json`` beside the model folder)."""
     params = params or load_params()
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
     entry = _entry(params, model)
-    splits = load_splits(data_cfg)
+    splits = load_splits(data_cfg, ("train", "val"))
     physics = get_section(params, "physics") if "physics" in params else {}
     ctx = TrainContext(
         data_version=data_version(data_cfg),
@@ -86,12 +87,12 @@ def run_train(
     summary = train_one(
         model, entry, splits, train_cfg, physics, seed, out_dir, _tracker(params), ctx, log_params
     )
-    io.write_json(summary, metrics_path or train_metrics_path(out_dir.parent.parent, model, seed))
+    io.write_json(summary, metrics_path or out_dir.parent / f"{out_dir.name}.json")
     return summary
 
 
 def train_metrics_path(metrics_root: Path, model: str, seed: int) -> Path:
-    return metrics_root / model / f"seed_{seed}" / "train.json"
+    return metrics_root / model / f"seed_{seed}.json"
 
 
 def run_evaluate(
@@ -207,9 +208,7 @@ def run_report(
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
     cfg = from_dict(report.ReportNeeConfig, params.get("report_nee", {}), where="report_nee")
-    inp = report.load_inputs(
-        train_cfg.models, metrics_root, metrics_root / "reference.json", gaps_path
-    )
+    inp = report.load_inputs(train_cfg.models, metrics_root, gaps_path)
     table = read_model_table(data_cfg)
     test = table.loc[table["split"] == "test", "timestamp_start"]
     context = {

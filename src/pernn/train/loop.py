@@ -209,6 +209,7 @@ def fit(
     global_epoch = 0
     for phase in cfg.phases:
         losses = build_losses(phase.losses, target_std, cfg.loss_scale)
+        train_losses = losses.densified(train)
         params = set_trainable(model, phase.trainable)
         opt = torch.optim.Adam(params, lr=phase.lr or cfg.lr, weight_decay=cfg.weight_decay)
         es = phase.early_stopping or EarlyStoppingConfig()
@@ -232,7 +233,7 @@ def fit(
             _freeze_frozen_norms(model)
             perm = torch.randperm(n, generator=gen)
             shuffled = {k: v[perm] for k, v in train.items()}
-            sums = dict.fromkeys(["loss", *losses.names], 0.0)
+            sums = {name: torch.zeros(()) for name in ["loss", *losses.names]}
             seen = 0
             for i in range(0, n, cfg.batch_size):
                 size = min(cfg.batch_size, n - i)
@@ -240,18 +241,19 @@ def fit(
                     break
                 batch = {k: v[i : i + size] for k, v in shuffled.items()}
                 out = model(batch)
-                loss, parts = losses(out, batch)
+                loss, parts = train_losses(out, batch)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 if cfg.grad_clip is not None:
                     nn.utils.clip_grad_norm_(params, cfg.grad_clip)
                 opt.step()
-                sums["loss"] += float(loss.detach()) * size
-                for k, v in parts.items():
-                    sums[k] += float(v.detach()) * size
+                with torch.no_grad():
+                    sums["loss"] += loss * size
+                    for k, v in parts.items():
+                        sums[k] += v * size
                 seen += size
             train_seconds = time.perf_counter() - t0
-            metrics = {f"train/{k}": v / max(seen, 1) for k, v in sums.items()}
+            metrics = {f"train/{k}": float(v) / max(seen, 1) for k, v in sums.items()}
             val_metrics = _evaluate(model, val, losses, cfg.eval_batch_size, output)
             metrics.update({f"val/{k}": v for k, v in val_metrics.items()})
             metrics["lr"] = opt.param_groups[0]["lr"]

@@ -11,6 +11,7 @@ raw-unit errors; a number is a fixed scale.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
@@ -42,6 +43,7 @@ class LossTerm:
     kind: str
     scale: float
     mask: str | None
+    dense: bool = False  # target known to be finite everywhere and no mask: skip the masking
 
     def residual(
         self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor]
@@ -61,6 +63,14 @@ class LossTerm:
         return diff, valid.to(pred.dtype)
 
     def __call__(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> Tensor:
+        if self.dense:
+            pred = out[self.pred]
+            target = batch[self.target].reshape(pred.shape)
+            d = (pred - target) / self.scale
+            if self.kind == "mse":
+                return (d * d).mean()
+            if self.kind == "mae":
+                return d.abs().mean()
         diff, w = self.residual(out, batch)
         if self.kind == "mse":
             err = diff**2
@@ -78,6 +88,21 @@ class LossSet:
         if not terms:
             raise ValueError("a phase needs at least one loss term")
         self.terms = terms
+
+    def densified(self, data: Mapping[str, Tensor]) -> LossSet:
+        """The same terms, with the fast unmasked path for targets that are finite in ``data``
+        (checked once per phase instead of on every batch)."""
+        terms = []
+        for t in self.terms:
+            target = data.get(t.target)
+            dense = (
+                t.mask is None
+                and not t.target.startswith(OUTPUT_PREFIX)
+                and target is not None
+                and bool(torch.isfinite(target).all())
+            )
+            terms.append(dataclasses.replace(t, dense=dense))
+        return LossSet(terms)
 
     @property
     def names(self) -> list[str]:

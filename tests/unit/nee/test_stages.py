@@ -55,7 +55,7 @@ def test_train_writes_models_history_and_summary(trained):
     for model, summary in summaries.items():
         d = root / "models" / model / "seed_0"
         assert (d / ("model.pt" if summary["parameters"]["total"] else "model.joblib")).exists()
-        assert io.read_json(d / "train.json")["val"]["nee_next_mae"] > 0
+        assert io.read_json(root / "models" / model / "seed_0.json")["val"]["nee_next_mae"] > 0
         assert len(pd.read_csv(d / "history.csv")) >= 1
     assert summaries["pernn"]["parameters"]["total"] > summaries["penn"]["parameters"]["total"]
     assert [p["name"] for p in summaries["pernn"]["phases"]] == ["warm_start", "end_to_end"]
@@ -114,15 +114,13 @@ def test_report_has_every_row_and_the_paper_beside_ours(trained):
             root / "models",
             root / "gaps.parquet",
             results / model,
-            metrics_root / model / "eval.json",
+            metrics_root / "eval" / f"{model}.json",
             root / "models",
         )
-        # the report reads the training summaries next to the evaluation metrics
-        d = metrics_root / model / "seed_0"
+        # the report reads the training summaries from metrics/train/<model>/seed_<k>.json
+        d = metrics_root / "train" / model
         d.mkdir(parents=True, exist_ok=True)
-        (d / "train.json").write_text(
-            (root / "models" / model / "seed_0" / "train.json").read_text()
-        )
+        (d / "seed_0.json").write_text((root / "models" / model / "seed_0.json").read_text())
     stages.run_reference(
         params, root / "gaps.parquet", results / "reference", metrics_root / "reference.json"
     )

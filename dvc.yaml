@@ -1,0 +1,311 @@
+# pernn pipeline. Stage scripts live in pipelines/, their settings in params.yaml (one section
+# per stage, fine-grained params deps), library code in src/pernn/.
+vars:
+  - python: .venv/bin/python      # the project venv (make setup); DVC does not activate it
+
+stages:
+  # --- flux-tower data (docs/flux.md): one stage per site and step -------------------------
+  fetch_flux:
+    foreach: ${flux_sites}
+    do:
+      cmd: ${python} pipelines/fetch_flux.py ${key} data/raw/flux/${key}/${item.file}
+      deps:
+        - pipelines/fetch_flux.py
+        - src/pernn/flux/fetch.py
+      params:
+        - flux_sites.${key}.file
+        - flux_sites.${key}.sha256
+        - flux_sites.${key}.source
+        - fetch_flux
+      outs:
+        - data/raw/flux/${key}/${item.file}:
+            persist: true         # kept when the stage reruns: no new download if the sha256 matches
+
+  ingest_flux:
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/ingest_flux.py ${key} data/raw/flux/${key}/${item.file}
+        data/interim/flux/${key}/ingested.parquet
+      deps:
+        - pipelines/ingest_flux.py
+        - src/pernn/flux/readers.py
+        - src/pernn/schema.py
+        - data/raw/flux/${key}/${item.file}
+      params:
+        - flux_sites.${key}.format
+        - flux_sites.${key}.meta
+        - flux_sites.${key}.step_minutes
+        - flux_sites.${key}.columns
+        - flux_sites.${key}.units
+        - flux_sites.${key}.tau_sign
+        - flux_sites.${key}.reader_options
+        - ingest_flux
+      outs:
+        - data/interim/flux/${key}/ingested.parquet
+
+  validate_flux:
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/validate_flux.py ${key} data/interim/flux/${key}/ingested.parquet
+        reports/flux/${key}/validation.json reports/flux/${key}/validation.md
+      deps:
+        - pipelines/validate_flux.py
+        - src/pernn/flux/validate.py
+        - data/interim/flux/${key}/ingested.parquet
+      params:
+        - flux_sites.${key}.meta
+        - flux_sites.${key}.step_minutes
+        - validate_flux
+      metrics:
+        - reports/flux/${key}/validation.json:
+            cache: false
+      outs:
+        - reports/flux/${key}/validation.md:
+            cache: false
+
+  clean_flux:
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/clean_flux.py ${key} data/interim/flux/${key}/ingested.parquet
+        data/interim/flux/${key}/clean.parquet reports/flux/${key}/clean.json
+      deps:
+        - pipelines/clean_flux.py
+        - src/pernn/flux/clean.py
+        - data/interim/flux/${key}/ingested.parquet
+        - reports/flux/${key}/validation.json   # runs after (and only if) validation passed
+      params:
+        - flux_sites.${key}.step_minutes
+        - clean_flux
+      outs:
+        - data/interim/flux/${key}/clean.parquet
+      metrics:
+        - reports/flux/${key}/clean.json:
+            cache: false
+
+  partition_flux:                 # nighttime partitioning as REddyProc (docs/partitioning.md)
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/partition_flux.py --in data/interim/flux/${key}/clean.parquet
+        --out data/processed/flux/${key}/partitioned.parquet
+        --report reports/flux/${key}/partition.json
+        --windows data/processed/flux/${key}/partition_windows.csv
+      deps:
+        - pipelines/partition_flux.py
+        - src/pernn/flux/partition.py
+        - src/pernn/flux/partition_config.py
+        - src/pernn/flux/lloyd_taylor.py
+        - src/pernn/flux/solar.py
+        - data/interim/flux/${key}/clean.parquet
+      params:
+        - partition_flux
+      outs:
+        - data/processed/flux/${key}/partitioned.parquet
+        - data/processed/flux/${key}/partition_windows.csv
+      metrics:
+        - reports/flux/${key}/partition.json:
+            cache: false
+
+  targets_flux:
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/targets_flux.py data/processed/flux/${key}/partitioned.parquet
+        data/processed/flux/${key}/targets.parquet
+      deps:
+        - pipelines/targets_flux.py
+        - src/pernn/flux/targets.py
+        - data/processed/flux/${key}/partitioned.parquet
+      params:
+        - targets_flux
+      outs:
+        - data/processed/flux/${key}/targets.parquet
+
+  features_flux:
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/features_flux.py data/processed/flux/${key}/targets.parquet
+        data/processed/flux/${key}/features.parquet
+      deps:
+        - pipelines/features_flux.py
+        - src/pernn/flux/features.py
+        - data/processed/flux/${key}/targets.parquet
+      params:
+        - features_flux
+      outs:
+        - data/processed/flux/${key}/features.parquet
+
+  split_flux:
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/split_flux.py ${key} data/processed/flux/${key}/features.parquet
+        data/processed/flux/${key} reports/flux/${key}/split.json
+      deps:
+        - pipelines/split_flux.py
+        - src/pernn/flux/split.py
+        - data/processed/flux/${key}/features.parquet
+      params:
+        - flux_sites.${key}.split
+        - split_flux
+      outs:
+        - data/processed/flux/${key}/model_table.parquet
+        - data/processed/flux/${key}/train.parquet
+        - data/processed/flux/${key}/val.parquet
+        - data/processed/flux/${key}/test.parquet
+        - data/processed/flux/${key}/scalers.json
+      metrics:
+        - reports/flux/${key}/split.json:
+            cache: false
+
+  # --- TORCS (docs/torcs.md): expert demonstrations in the real simulator -------------------
+  collect_torcs:
+    cmd: ${python} pipelines/collect_torcs.py data/raw/torcs reports/collect_torcs.json
+    deps:
+      - pipelines/collect_torcs.py
+      - src/pernn/torcs/collect.py
+      - src/pernn/torcs/episode.py
+      - src/pernn/torcs/bridge.py
+      - src/pernn/torcs/race.py
+      - src/pernn/torcs/tracks.py
+      - src/pernn/torcs/config.py
+      - torcs/robot
+    params:
+      - torcs.car
+      - torcs.sensors
+      - torcs.termination
+      - torcs.grid
+      - torcs.expert
+      - collect_torcs
+    outs:
+      - data/raw/torcs
+    metrics:
+      - reports/collect_torcs.json:
+          cache: false
+
+  # --- NEE case study (docs/nee.md): gaps, models x seeds, evaluation, report -------------------
+  gaps_nee:
+    cmd: ${python} pipelines/gaps_nee.py data/processed/nee/gaps.parquet
+    deps:
+      - pipelines/gaps_nee.py
+      - src/pernn/nee/gaps.py
+      - data/processed/flux/${nee_data.site}/model_table.parquet
+    params:
+      - nee_data.site
+      - nee_gaps
+    outs:
+      - data/processed/nee/gaps.parquet
+
+  train_nee:
+    matrix:
+      model: ${train_nee.models}
+      seed: ${train_nee.seeds}
+    cmd: >-
+      ${python} pipelines/train_nee.py --model ${item.model} --seed ${item.seed}
+      --out models/nee/${item.model}/seed_${item.seed}
+      --metrics metrics/nee/train/${item.model}/seed_${item.seed}.json
+    deps:
+      - pipelines/train_nee.py
+      - src/pernn/nee
+      - src/pernn/nn
+      - src/pernn/train
+      - src/pernn/baselines/trees.py
+      - data/processed/flux/${nee_data.site}/train.parquet
+      - data/processed/flux/${nee_data.site}/val.parquet
+    params:
+      - nee_data
+      - nee_models
+      - physics
+      - train_nee.batch_size
+      - train_nee.lr
+      - train_nee.weight_decay
+      - train_nee.loss_scale
+      - train_nee.scheduler
+      - train_nee.grad_clip
+      - train_nee.threads
+      - train_nee.schedules
+    outs:
+      - models/nee/${item.model}/seed_${item.seed}
+    metrics:
+      - metrics/nee/train/${item.model}/seed_${item.seed}.json:
+          cache: false
+
+  evaluate_nee:
+    foreach: ${train_nee.models}
+    do:
+      cmd: >-
+        ${python} pipelines/evaluate_nee.py --model ${item} --models models/nee
+        --train-metrics metrics/nee/train --gaps data/processed/nee/gaps.parquet
+        --out results/nee/${item} --metrics metrics/nee/eval/${item}.json
+      deps:
+        - pipelines/evaluate_nee.py
+        - src/pernn/nee
+        - src/pernn/metrics.py
+        - src/pernn/baselines/mds.py
+        - models/nee/${item}
+        - metrics/nee/train/${item}
+        - data/processed/flux/${nee_data.site}/model_table.parquet
+        - data/processed/flux/${nee_data.site}/test.parquet
+        - data/processed/nee/gaps.parquet
+      params:
+        - nee_data
+        - evaluate_nee
+        - train_nee.seeds
+      outs:
+        - results/nee/${item}
+      metrics:
+        - metrics/nee/eval/${item}.json:
+            cache: false
+
+  evaluate_nee_reference:
+    cmd: >-
+      ${python} pipelines/evaluate_nee_reference.py --gaps data/processed/nee/gaps.parquet
+      --out results/nee/reference --metrics metrics/nee/reference.json
+    deps:
+      - pipelines/evaluate_nee_reference.py
+      - src/pernn/nee
+      - src/pernn/baselines/mds.py
+      - src/pernn/metrics.py
+      - data/processed/flux/${nee_data.site}/model_table.parquet
+      - data/processed/flux/${nee_data.site}/test.parquet
+      - data/processed/nee/gaps.parquet
+    params:
+      - nee_data
+      - evaluate_nee
+    outs:
+      - results/nee/reference
+    metrics:
+      - metrics/nee/reference.json:
+          cache: false
+
+  report_nee:
+    cmd: >-
+      ${python} pipelines/report_nee.py --metrics metrics/nee --results results/nee
+      --models models/nee --gaps data/processed/nee/gaps.parquet --out reports/nee.md
+      --figures reports/nee --summary reports/nee_summary.json
+    deps:
+      - pipelines/report_nee.py
+      - src/pernn/nee/report.py
+      - src/pernn/nee/paper.py
+      - src/pernn/report.py
+      - metrics/nee/eval
+      - metrics/nee/train
+      - metrics/nee/reference.json
+      - results/nee
+      - models/nee
+      - data/processed/nee/gaps.parquet
+    params:
+      - report_nee
+      - train_nee.models
+    outs:
+      - reports/nee.md:
+          cache: false
+      - reports/nee:
+          cache: false
+    metrics:
+      - reports/nee_summary.json:
+          cache: false
