@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import typer
 
+from pernn.nee.cli import app as nee_app
+
 app = typer.Typer(
     help="Physics-encoded residual networks: flux NEE gap-filling and TORCS steering.",
     no_args_is_help=True,
@@ -23,6 +25,8 @@ def version() -> None:
 
     typer.echo(__version__)
 
+
+app.add_typer(nee_app, name="nee")
 
 if __name__ == "__main__":
     app()

@@ -1,0 +1,78 @@
+"""``pernn nee ...``: the NEE stages by hand (same functions as the DVC stages)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pernn.stage import stage
+
+app = typer.Typer(help="Night-time NEE case study: gaps, training, evaluation, report.")
+
+
+@app.command()
+@stage
+def gaps(out: Path = Path("data/processed/nee/gaps.parquet")) -> None:
+    """Place the artificial gaps in the test period."""
+    from pernn.nee.stages import run_gaps
+
+    run_gaps(None, out)
+
+
+@app.command()
+@stage
+def train(
+    model: Annotated[str, typer.Option(help="an entry of params nee_models")],
+    seed: Annotated[int, typer.Option()] = 0,
+    out: Annotated[Path | None, typer.Option(help="default models/nee/<model>/seed_<k>")] = None,
+) -> None:
+    """Train one model for one seed (tracked in MLflow)."""
+    from pernn.nee.stages import run_train
+
+    out = out or Path("models/nee") / model / f"seed_{seed}"
+    summary = run_train(
+        None, model, seed, out, Path("metrics/nee/train") / model / f"seed_{seed}.json"
+    )
+    typer.echo(
+        f"{model} seed {seed}: val MAE {summary['val'].get('nee_next_mae', float('nan')):.4f}"
+    )
+
+
+@app.command()
+@stage
+def evaluate(model: Annotated[str, typer.Option(help="an entry of params nee_models")]) -> None:
+    """One-step and gap-filling evaluation of every seed of a trained model."""
+    from pernn.nee.stages import run_evaluate
+
+    result = run_evaluate(
+        None,
+        model,
+        Path("models/nee"),
+        Path("data/processed/nee/gaps.parquet"),
+        Path("results/nee") / model,
+        Path("metrics/nee/eval") / f"{model}.json",
+        Path("metrics/nee/train"),
+    )
+    s = result["summary"]
+    typer.echo(f"{model}: test MAE {s['test/mae']['mean']:.4f} ± {s['test/mae']['sd']:.4f}")
+
+
+@app.command()
+@stage
+def report() -> None:
+    """Write reports/nee.md from the evaluation outputs."""
+    from pernn.nee.stages import run_report
+
+    run_report(
+        None,
+        Path("metrics/nee"),
+        Path("results/nee"),
+        Path("models/nee"),
+        Path("data/processed/nee/gaps.parquet"),
+        Path("reports/nee.md"),
+        Path("reports/nee"),
+        Path("reports/nee_summary.json"),
+    )
+    typer.echo("wrote reports/nee.md")
