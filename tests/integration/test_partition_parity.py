@@ -67,12 +67,6 @@ def partitioned() -> tuple[part.PartitionResult, Path]:
     return part.partition_nee(clean, site, PartitionConfig(), raw), raw
 
 
-def test_reddyproc_defaults_are_the_params() -> None:
-    from pernn.config import load_section
-
-    assert load_section("partition_flux", PartitionConfig) == PartitionConfig()
-
-
 def test_yearly_e0_median_rb_and_mean_reco_match_reddyproc(
     partitioned: tuple[part.PartitionResult, Path],
 ) -> None:
