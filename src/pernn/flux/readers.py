@@ -112,6 +112,7 @@ class RawTable:
     header: list[str]
     preamble: list[str]
     units: dict[str, str]
+    header_line: str = ""
 
 
 # --- text-level helpers ---------------------------------------------------------------------
@@ -157,6 +158,17 @@ def _split_fields(line: str, sep: str) -> list[str]:
     return [c.strip().strip('"') for c in re.split(pattern, line.strip())]
 
 
+def lines_with_extra_fields(body: str, sep: str, n_fields: int) -> np.ndarray:
+    """0-based indices of the lines of ``body`` with more than ``n_fields`` fields (one
+    trailing separator is allowed)."""
+    bad = [
+        i
+        for i, line in enumerate(body.split("\n"))
+        if (n := line.count(sep)) > n_fields - 1 and not (n == n_fields and line.endswith(sep))
+    ]
+    return np.asarray(bad, dtype=np.int64)
+
+
 def parse_delimited(
     path: Path,
     text: str,
@@ -192,6 +204,18 @@ def parse_delimited(
     dupes = sorted({h for h in header if header.count(h) > 1})
     if dupes:
         raise DataError(path, f"duplicated column names in the header: {dupes}")
+    n_before = text.count("\n", 0, offset)  # lines above the first data line
+    if usecols is not None and len(sep) == 1:
+        # pandas drops extra fields silently when usecols is given: check the counts first
+        long_lines = lines_with_extra_fields(body, sep, len(header))
+        if len(long_lines):
+            raise DataError(
+                path,
+                "rows with more fields than the header",
+                n_rows=len(long_lines),
+                examples=[f"line {n_before + i + 1}" for i in long_lines],
+                expected=f"{len(header)} fields per row, separated by {sep!r}",
+            )
     try:
         data = pd.read_csv(
             io.StringIO(body),
@@ -205,7 +229,6 @@ def parse_delimited(
             low_memory=False,
         )
     except (pd.errors.ParserError, ValueError) as exc:
-        n_before = text.count("\n", 0, offset)  # pandas counts lines of the body only
         msg = re.sub(
             r"line (\d+)", lambda m: f"line {int(m.group(1)) + n_before}", str(exc).strip()
         ).splitlines()[-1]
@@ -216,7 +239,7 @@ def parse_delimited(
         ) from None
     if data.empty:
         raise DataError(path, "file has a header but no data rows", expected="data rows")
-    return RawTable(path, data, header, preamble, units)
+    return RawTable(path, data, header, preamble, units, header_line)
 
 
 # --- value helpers --------------------------------------------------------------------------
@@ -353,13 +376,14 @@ def column_picker(
 
 
 def _wrong_format(raw: RawTable, fmt: str, missing: str) -> DataError:
-    guess = sniff_format(raw.header)
+    tokens = [t.strip().strip('"') for t in re.split(r"[,;\t]|\s+", raw.header_line.strip())]
+    guess = sniff_format(tokens)
     hint = f"; it looks like {guess} (set flux_sites.<site>.format)" if guess else ""
-    head = ", ".join(raw.header[:6])
+    head = ", ".join(tokens[:6])
     return DataError(
         raw.path,
-        f"not a {fmt} file: no column {missing} (header starts {head}){hint}",
-        expected=f"a {fmt} file",
+        f"not in the {fmt} format: no column {missing} (header starts {head}){hint}",
+        expected=f"a file in the {fmt} format",
     )
 
 
@@ -393,7 +417,7 @@ def resolve_columns(
                 raw.path,
                 f"missing required column {tried} (for {name})",
                 column=tried,
-                expected=f"a {fmt} file with {tried}, or flux_sites.<site>.columns.{name}",
+                expected=f"{tried} in a {fmt} file, or flux_sites.<site>.columns.{name}",
             )
     absent = [n for n in schema.FLUX_COLUMNS if n not in found]
     if absent:
@@ -516,7 +540,7 @@ def read_europe_fluxdata(
     if "TIMESTAMP_START" in raw.header:
         raise DataError(
             path,
-            "not a europe_fluxdata file: it has TIMESTAMP_START (an AmeriFlux BASE file?)",
+            "not in the europe_fluxdata format: it has TIMESTAMP_START (an AmeriFlux BASE file?)",
             expected="format: ameriflux_base for files with TIMESTAMP_START and TIMESTAMP_END",
         )
     tz = site_timezone(site.meta.utc_offset_hours)

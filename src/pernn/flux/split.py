@@ -63,7 +63,7 @@ def assign_split(df: pd.DataFrame, cfg: SplitDatesConfig) -> np.ndarray:
 
 
 def model_subset(df: pd.DataFrame, cfg: SplitConfig, source: str = "<table>") -> np.ndarray:
-    subset = df[schema.TARGET_VALID].to_numpy(dtype=bool)
+    subset = df[schema.TARGET_VALID].to_numpy(dtype=bool, copy=True)
     if cfg.night_only:
         needed = [schema.IS_NIGHT] + ([schema.IS_NIGHT_NEXT] if cfg.require_next_night else [])
         for col in needed:
