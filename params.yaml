@@ -302,7 +302,7 @@ train_nee:
 
 nee_gaps:                         # artificial gaps in the test period (docs/nee.md)
   lengths_days: {1d: 1, 1w: 7, 1m: 30, 1q: 91}
-  counts: {1d: 40, 1w: 20, 1m: 8, 1q: 4}
+  counts: {1d: 40, 1w: 20, 1m: 6, 1q: 3}
   seed: 0
   min_observed_fraction: 0.3      # of a gap's night half-hours with observed NEE (the scored points)
 
@@ -310,7 +310,8 @@ evaluate_nee:
   mmd_variant: standardised       # `authors`: gamma 1 on raw NEE (reported too, as test/mmd_authors)
   kl_variant: smoothed            # `authors`: GT-range bins, out-of-range predictions dropped
   reference_models: [persistence, mds, partition_reco]
-  anchor_iterations: 5
+  anchor_iterations: 5             # fixed-point steps for a network's own Reco (NEE_t is an input)
+  calibration_days: 7             # reco_cal: rescale Reco by observed/modelled night NEE, week before + after
   mds: {}                         # MDS tolerance overrides, e.g. {ta_tol: 2.5, vpd_tol: 5.0}
 
 report_nee:

@@ -46,3 +46,18 @@ def test_parquet_round_trip_and_clear_error(tmp_path):
         io.read_parquet(tmp_path / "bad.parquet")
     with pytest.raises(DataError, match="missing.parquet: file not found"):
         io.read_parquet(tmp_path / "missing.parquet")
+
+
+def test_outputs_get_normal_permissions_not_mkstemp_0600(tmp_path):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        p = io.write_text("x", tmp_path / "f.txt")
+        with io.atomic_dir(tmp_path / "d") as d:
+            (d / "a").write_text("1")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "d").stat().st_mode) == 0o755

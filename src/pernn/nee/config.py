@@ -89,6 +89,7 @@ class EvaluateNeeConfig:
     kl_variant: Literal["smoothed", "authors"] = "smoothed"
     reference_models: tuple[str, ...] = ("persistence", "mds", "partition_reco")
     anchor_iterations: int = 5  # fixed-point steps for the Reco anchor (see pernn.nee.gaps)
+    calibration_days: float = 7.0  # window before a gap for the calibrated Reco (reco_cal)
     mds: dict[str, float] = field(default_factory=dict)  # overrides of MDS tolerances
 
 

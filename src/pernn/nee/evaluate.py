@@ -1,7 +1,8 @@
 """Evaluate trained NEE models on the test split: one-step metrics (the paper's Table 3) and
 real gap-filling per gap length. Metric names: ``test/<metric>`` (NEE one step later),
 ``test/<var>_mae`` for the intermediates, ``gap_<len>/<metric>`` (roll-out) and
-``gap_reco_<len>/<metric>`` (driver-only respiration estimate)."""
+``gap_reco_<len>/<metric>`` (driver-only respiration estimate) and ``gap_reco_cal_<len>/...``
+(that estimate calibrated on the week before the gap)."""
 
 from __future__ import annotations
 
@@ -98,13 +99,21 @@ def gap_fill(
         )
     }
     if predictor.has_reco:
-        fills["reco"] = gapfill.fill_gaps(
-            predictor, table, gaps, features, nee_mean, "reco", cfg.anchor_iterations
-        )
+        for mode in ("reco", "reco_cal"):
+            fills[mode] = gapfill.fill_gaps(
+                predictor,
+                table,
+                gaps,
+                features,
+                nee_mean,
+                mode,
+                cfg.anchor_iterations,
+                cfg.calibration_days,
+            )
     flat: dict[str, float] = {}
     for mode, filled in fills.items():
         for label, m in gapfill.gap_metrics(filled, cfg.mmd_variant, cfg.kl_variant).items():
-            prefix = f"gap_{label}" if mode == "rollout" else f"gap_reco_{label}"
+            prefix = f"gap_{label}" if mode == "rollout" else f"gap_{mode}_{label}"
             flat.update(metrics.prefixed(m, prefix))
     return flat, fills
 

@@ -18,7 +18,10 @@ Scored points are the night half-hours in the gap with an observed NEE.
   ``NEE = Reco(x, NEE)`` (the heads see NEE_t) in ``anchor_iterations`` steps from the training
   mean; models without them carry their last value (their persistence).
 - Networks with a respiration estimate are also scored **driver-only** (``<model>:reco``): the
-  anchor at every half-hour, no rolling at all.
+  anchor at every half-hour, no rolling at all; and **calibrated** (``<model>:reco_cal``): that
+  estimate rescaled by the ratio of observed to modelled night NEE over the week before and the
+  week after the gap, interpolated across it (the ecosystem's current respiration level, which
+  drivers alone do not show; MDS uses the same nearby information).
 - Drivers-only trees predict every point from the drivers at the step before (at the point when
   that is missing).
 - Baselines: ``persistence`` (the last observed night NEE before the gap), ``mds`` (marginal
@@ -212,14 +215,15 @@ def fill_gaps(
     nee_mean: float,
     mode: str = "rollout",
     anchor_iterations: int = 5,
+    calibration_days: float = 7.0,
 ) -> pd.DataFrame:
-    """Fill every gap with ``predictor`` (``mode``: ``rollout`` or ``reco``), all gaps advanced
-    in lock-step so each step is one batched call.
+    """Fill every gap with ``predictor`` (``mode``: ``rollout``, ``reco`` or ``reco_cal``), all
+    gaps advanced in lock-step so each step is one batched call.
 
-    Each gap is its own experiment: only observed NEE *before* its start is ever read (the
-    value just before it, and the last observed night value for the carry anchor), so gaps of
-    different lengths may overlap. ``tests/unit/nee/test_gapfill.py`` poisons a gap's NEE and
-    checks that its fill does not change."""
+    Each gap is its own experiment: observed NEE inside it is never read (roll-outs read the
+    value just before the gap and the last observed night value for the carry anchor;
+    ``reco_cal`` reads the week on either side), so gaps of different lengths may overlap.
+    ``tests/unit/nee/test_gapfill.py`` poisons a gap's NEE and checks its fill does not change."""
     x_all = table[list(features)].to_numpy(np.float64)
     ta_all = table[schema.TA].to_numpy(np.float64) + schema.ZERO_CELSIUS_K
     nee_obs = table[schema.NEE].to_numpy(np.float64)
@@ -239,12 +243,26 @@ def fill_gaps(
             guess = predictor.reco(x_all[r], guess, ta_all[r])
         anchor[r] = guess
 
-    if mode == "reco":
+    if mode in ("reco", "reco_cal"):
         if not predictor.has_reco:
-            raise TypeError(f"{predictor.name} has no respiration estimate for mode 'reco'")
+            raise TypeError(f"{predictor.name} has no respiration estimate for mode {mode!r}")
         for g in gaps:
-            preds[g.gap_id] = anchor[g.a : g.b]
-            how[g.gap_id][:] = "reco"
+            factor = np.ones(g.b - g.a)
+            if mode == "reco_cal":
+                factor = _calibration(
+                    predictor,
+                    x_all,
+                    ta_all,
+                    nee_obs,
+                    night & x_ok,
+                    g.a,
+                    g.b,
+                    calibration_days,
+                    nee_mean,
+                    anchor_iterations,
+                )
+            preds[g.gap_id] = factor * anchor[g.a : g.b]
+            how[g.gap_id][:] = mode
         return _frame(gaps, table, {**preds, **{f"{k}:how": v for k, v in how.items()}})
 
     if not predictor.uses_state:  # drivers-only model: no state to carry
@@ -306,6 +324,58 @@ def fill_gaps(
             if np.isfinite(last):
                 carry[g.gap_id] = last
     return _frame(gaps, table, {**preds, **{f"{k}:how": v for k, v in how.items()}})
+
+
+def _ratio(
+    predictor: Predictor,
+    x: NDArray[np.float64],
+    ta_k: NDArray[np.float64],
+    nee_obs: NDArray[np.float64],
+    usable: NDArray[np.bool_],
+    lo: int,
+    hi: int,
+    nee_mean: float,
+    iterations: int,
+) -> float | None:
+    """Observed / modelled night NEE over rows ``[lo, hi)`` (None without 3 observed nights)."""
+    lo, hi = max(0, lo), min(len(usable), hi)
+    idx = lo + np.flatnonzero(usable[lo:hi] & np.isfinite(nee_obs[lo:hi]))
+    if idx.size < 3:
+        return None
+    guess = np.full(idx.size, nee_mean)
+    for _ in range(iterations):
+        guess = predictor.reco(x[idx], guess, ta_k[idx])
+    model_sum = float(np.sum(guess))
+    if model_sum <= 0:
+        return None
+    return float(np.clip(np.sum(nee_obs[idx]) / model_sum, 0.2, 5.0))
+
+
+def _calibration(
+    predictor: Predictor,
+    x: NDArray[np.float64],
+    ta_k: NDArray[np.float64],
+    nee_obs: NDArray[np.float64],
+    usable: NDArray[np.bool_],
+    a: int,
+    b: int,
+    days: float,
+    nee_mean: float,
+    iterations: int,
+) -> NDArray[np.float64]:
+    """Per-row factor for rows ``[a, b)``: the ratio of observed to modelled night respiration
+    over ``days`` before the gap and over ``days`` after it, interpolated linearly in time
+    across the gap (one side alone when the other has no observed night; 1 when neither has).
+    It rescales the model's Reco to the ecosystem's current level, as MDS uses nearby data."""
+    w = round(days * 24 * 60 / schema.STEP_MINUTES)
+    before = _ratio(predictor, x, ta_k, nee_obs, usable, a - w, a, nee_mean, iterations)
+    after = _ratio(predictor, x, ta_k, nee_obs, usable, b, b + w, nee_mean, iterations)
+    if before is None and after is None:
+        return np.ones(b - a)
+    if before is None or after is None:
+        return np.full(b - a, before if before is not None else after)
+    frac = (np.arange(b - a) + 0.5) / (b - a)
+    return np.asarray(before + (after - before) * frac, dtype=np.float64)
 
 
 def gap_metrics(

@@ -53,7 +53,8 @@ class ReportNeeConfig:
 def name(key: str, cfg: ReportNeeConfig) -> str:
     base, _, mode = key.partition(":")
     label = cfg.display.get(base, DISPLAY.get(base, base))
-    return f"{label} (Reco, driver-only)" if mode == "reco" else label
+    suffix = {"reco": " (Reco, driver-only)", "reco_cal": " (Reco, calibrated)"}
+    return label + suffix.get(mode, "")
 
 
 @dataclass
@@ -128,6 +129,22 @@ def table3_intermediates(inp: Inputs, cfg: ReportNeeConfig) -> Table:
     return Table(cols, rows)
 
 
+FILL_MODES = ("reco", "reco_cal")
+
+
+def mode_stats(
+    stats: Mapping[str, Mapping[str, float]], mode: str
+) -> dict[str, Mapping[str, float]]:
+    """The ``gap_<mode>_<len>/...`` metrics of one fill mode, renamed ``gap_<len>/...``."""
+    prefix = f"gap_{mode}_"
+    others = [f"gap_{m}_" for m in FILL_MODES if m != mode and m.startswith(mode)]
+    return {
+        "gap_" + k[len(prefix) :]: v
+        for k, v in stats.items()
+        if k.startswith(prefix) and not any(k.startswith(o) for o in others)
+    }
+
+
 def gap_table(inp: Inputs, cfg: ReportNeeConfig, metric: str = "mae") -> Table:
     """Real gap-filling: one column per gap length."""
     cols = [
@@ -139,13 +156,10 @@ def gap_table(inp: Inputs, cfg: ReportNeeConfig, metric: str = "mae") -> Table:
     rows: list[tuple[str, Mapping[str, Mapping[str, float]]]] = []
     for m, stats in inp.summaries.items():
         rows.append((name(m, cfg), stats))
-        if any(k.startswith("gap_reco_") for k in stats):
-            reco = {
-                k.replace("gap_reco_", "gap_"): v
-                for k, v in stats.items()
-                if k.startswith("gap_reco_")
-            }
-            rows.append((name(f"{m}:reco", cfg), reco))
+        for mode in FILL_MODES:
+            sub = mode_stats(stats, mode)
+            if sub:
+                rows.append((name(f"{m}:{mode}", cfg), sub))
     for ref_name, values in inp.reference.items():
         rows.append((name(ref_name, cfg), _single(values)))
     return Table(cols, rows)
@@ -181,9 +195,10 @@ def findings(inp: Inputs, cfg: ReportNeeConfig) -> list[str]:
         key = f"gap_{label}/mae"
         cands = {m: s[key]["mean"] for m, s in inp.summaries.items() if key in s}
         for m, s in inp.summaries.items():
-            k2 = f"gap_reco_{label}/mae"
-            if k2 in s:
-                cands[f"{m}:reco"] = s[k2]["mean"]
+            for mode in FILL_MODES:
+                k2 = f"gap_{mode}_{label}/mae"
+                if k2 in s:
+                    cands[f"{m}:{mode}"] = s[k2]["mean"]
         for r, v in inp.reference.items():
             if key in v and r != "partition_reco":
                 cands[r] = v[key]
@@ -191,7 +206,7 @@ def findings(inp: Inputs, cfg: ReportNeeConfig) -> list[str]:
             continue
         best = min(cands, key=lambda m: cands[m])
         text = f"Gap {label}: best filler {name(best, cfg)} (MAE {fmt(cands[best])})"
-        for m in ("pernn", "pernn:reco", "mds", "persistence"):
+        for m in ("pernn", "pernn:reco", "pernn:reco_cal", "mds", "persistence"):
             if m in cands and m != best:
                 text += f"; {name(m, cfg)} {fmt(cands[m])}"
         out.append(text + ".")
@@ -352,8 +367,9 @@ def write_report(
         "Artificial gaps in the test period, scored on the observed night half-hours inside them. "
         "Networks roll the one-step model forward from the last observation before the gap "
         "(anchored on their own Lloyd-Taylor Reco at each night's start); '(Reco, driver-only)' "
-        "rows use that respiration estimate at every half-hour. † the partitioning was fitted on "
-        "all data, gaps included: a reference, not a gap-filler.\n",
+        "rows use that respiration estimate at every half-hour, '(Reco, calibrated)' rescales it "
+        "by observed/modelled night NEE over the week before the gap. † the partitioning was "
+        "fitted on all data, gaps included: a reference, not a gap-filler.\n",
         "MAE (µmol m-2 s-1):\n",
         gt.markdown(),
         "\nR²:\n",

@@ -37,7 +37,9 @@ def table_and_gaps():
     return table, gaps
 
 
-@pytest.mark.parametrize("fill", ["chain_rollout", "chain_reco", "persistence", "mds"])
+@pytest.mark.parametrize(
+    "fill", ["chain_rollout", "chain_reco", "chain_reco_cal", "persistence", "mds"]
+)
 def test_fillers_never_read_observed_nee_inside_the_gap(table_and_gaps, fill):
     table, gaps = table_and_gaps
 
@@ -46,8 +48,9 @@ def test_fillers_never_read_observed_nee_inside_the_gap(table_and_gaps, fill):
             return gapfill.fill_persistence(t, [g])
         if fill == "mds":
             return gapfill.fill_mds(t, [g])
-        mode = fill.split("_")[1]
-        return gapfill.fill_gaps(ChainPredictor(), t, [g], FEATURES, 3.0, mode)
+        return gapfill.fill_gaps(
+            ChainPredictor(), t, [g], FEATURES, 3.0, fill.removeprefix("chain_")
+        )
 
     col = table.columns.get_loc(schema.NEE)
     for g in gaps:  # each gap is its own experiment: poison only its observed NEE

@@ -8,8 +8,8 @@ from pernn import io, schema
 from pernn.config import from_dict
 from pernn.nee import gaps as gapfill
 from pernn.nee import stages
-from pernn.nee.data import read_model_table
 from pernn.nee.config import GapsConfig, NeeDataConfig
+from pernn.nee.data import read_model_table
 
 
 def test_gaps_are_seeded_non_overlapping_inside_test_and_observed(small_params, tmp_path):
@@ -51,7 +51,7 @@ def trained(tmp_path_factory, processed_root):
 
 
 def test_train_writes_models_history_and_summary(trained):
-    params, root, summaries = trained
+    _params, root, summaries = trained
     for model, summary in summaries.items():
         d = root / "models" / model / "seed_0"
         assert (d / ("model.pt" if summary["parameters"]["total"] else "model.joblib")).exists()
