@@ -332,7 +332,9 @@ def parse_timestamps(raw: RawTable, column: str, fmt: str, tz: dt.timezone) -> p
             "timestamps that cannot be read",
             column=column,
             n_rows=int(bad.sum()),
-            examples=_examples(pd.Series(raw.data.index[bad] + 1, name="row"), s[bad]),
+            examples=_examples(
+                pd.Series(raw.data.index[bad] + 1).map("data row {}".format), s[bad]
+            ),
             expected=f"timestamps in the format {fmt!r}, none missing",
         )
     return ts.dt.tz_localize(tz).dt.as_unit(schema.TIMESTAMP_UNIT)

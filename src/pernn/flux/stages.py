@@ -145,7 +145,7 @@ def validate(
     )
     io.write_json(report.to_dict(), report_json)
     io.write_text(validate_mod.report_markdown(report), report_md)
-    validate_mod.raise_on_critical(report, f"; see {report_md}")
+    validate_mod.raise_on_critical(report, report_md)
     return report.to_dict()
 
 

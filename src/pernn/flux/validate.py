@@ -33,6 +33,7 @@ import logging
 import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -314,6 +315,8 @@ def _batch(frame: pd.DataFrame) -> Any:
     import great_expectations as gx
     from great_expectations.data_context.types.base import ProgressBarsConfig
 
+    # GE pins this logger to INFO ("Created temporary directory ... for ephemeral docs site")
+    logging.getLogger("great_expectations.data_context.types.base").setLevel(logging.WARNING)
     context = gx.get_context(mode="ephemeral")
     context.variables.progress_bars = ProgressBarsConfig(globally=False)
     return (
@@ -420,20 +423,24 @@ def validate_table(
     return report
 
 
-def raise_on_critical(report: ValidationReport, details: str = "") -> None:
+def raise_on_critical(report: ValidationReport, report_md: str | Path | None = None) -> None:
     """A :class:`DataError` for the first failed critical check (the others are counted)."""
     failed = report.critical_failures
     if not failed:
         return
     first = failed[0]
-    more = f" (+{len(failed) - 1} more critical failures)" if len(failed) > 1 else ""
+    tail = []
+    if len(failed) > 1:
+        tail.append(f"{len(failed) - 1} more critical check(s) failed")
+    if report_md is not None:
+        tail.append(f"see {report_md}")
     raise DataError(
         report.source,
-        f"validate_flux: {first.id} failed{more}{details}",
+        f"validate_flux: {first.id} failed",
         column=first.column,
         n_rows=first.unexpected_count,
         examples=first.examples or ([first.observed] if first.observed else None),
-        expected=first.description,
+        expected="; ".join([first.description, *tail]),
     )
 
 
