@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import functools
 import logging
-import sys
 from collections.abc import Callable
 from typing import ParamSpec, TypeVar
 
@@ -28,7 +27,6 @@ def stage(func: Callable[P, R]) -> Callable[P, R]:
             return func(*args, **kwargs)
         except PernnError as exc:
             log.error("%s", exc)
-            print(f"error: {exc}", file=sys.stderr)
             raise SystemExit(1) from None
 
     return wrapper
