@@ -15,7 +15,7 @@ export DO_NOT_TRACK := 1
 export GX_ANALYTICS_ENABLED := false
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: help setup system python repro test lint format bench ui clean-venv
+.PHONY: help setup system python torcs repro test lint format bench ui clean-venv
 
 help:
 	@echo "make repro   set up (apt, venv, TORCS robot) and run the default pipeline (dvc repro)"
@@ -24,12 +24,17 @@ help:
 	@echo "make bench   run the benchmark scripts (prints tables)"
 	@echo "make ui      serve the MLflow UI for mlflow.db on http://127.0.0.1:5000"
 
-setup: system python
+setup: system python torcs
 
 system:
 	scripts/setup_system.sh
 
 python: $(VENV)/.installed
+
+# TORCS headers (from Debian's source package, cached in .torcs/), the bridge robot and the
+# project-local TORCS dirs; a quick no-op when everything is built and up to date.
+torcs: system python
+	$(PY) -m pernn.torcs.install
 
 $(VENV)/.installed: pyproject.toml requirements.lock
 	@test -x $(PY) || python3 -m venv $(VENV)

@@ -6,6 +6,7 @@ import typer
 
 from pernn.flux.cli import app as flux_app
 from pernn.nee.cli import app as nee_app
+from pernn.torcs.cli import app as torcs_app
 
 app = typer.Typer(
     help="Physics-encoded residual networks: flux NEE gap-filling and TORCS steering.",
@@ -29,6 +30,7 @@ def version() -> None:
 
 app.add_typer(nee_app, name="nee")
 app.add_typer(flux_app, name="flux")
+app.add_typer(torcs_app, name="torcs")
 
 if __name__ == "__main__":
     app()

@@ -1,0 +1,126 @@
+"""``pernn torcs ...``: set up TORCS, list tracks, drive one episode, run the collection."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pernn.errors import PernnError
+
+app = typer.Typer(help="Real TORCS in the loop (docs/torcs.md).", no_args_is_help=True)
+
+
+class PolicyName(StrEnum):
+    expert = "expert"  # the hosted stock robot, recorded in C++ (host mode)
+    centre = "centre"  # Python centre-line follower over the bridge
+    steer_left = "steer-left"  # drives off the road to the left
+    steer_right = "steer-right"
+
+
+def _fail(exc: PernnError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(1)
+
+
+@app.command()
+def setup(
+    keep_source: Annotated[bool, typer.Option(help="keep the 394 MB source tarball")] = False,
+) -> None:
+    """Headers, robot build, local TORCS dirs (idempotent; what `make torcs` runs)."""
+    from pernn.logs import setup_logging
+    from pernn.torcs.config import load_torcs_config
+    from pernn.torcs.install import install
+
+    setup_logging()
+    try:
+        lay = install(load_torcs_config(), keep_source=keep_source)
+    except PernnError as exc:
+        _fail(exc)
+    typer.echo(f"TORCS ready: {lay.root}")
+
+
+@app.command()
+def tracks() -> None:
+    """The installed tracks: category, length, width."""
+    from pernn.torcs.config import load_torcs_config
+    from pernn.torcs.tracks import installed_tracks, track_geometry
+
+    cfg = load_torcs_config()
+    try:
+        found = installed_tracks(cfg.system.data_dir)
+    except PernnError as exc:
+        _fail(exc)
+    typer.echo(f"{'track':14s} {'category':8s} {'length m':>9s} {'width m':>8s}  own grid")
+    for name, info in found.items():
+        g = track_geometry(info.xml)
+        grid = "yes" if g.own_grid else ""
+        typer.echo(f"{name:14s} {info.category:8s} {g.total_length:9.1f} {g.width:8.1f}  {grid}")
+    typer.echo(f"{len(found)} tracks")
+
+
+@app.command()
+def drive(
+    track: Annotated[str, typer.Argument(help="a track name (see `pernn torcs tracks`)")],
+    policy: Annotated[PolicyName, typer.Option(help="who drives")] = PolicyName.expert,
+    scenario: Annotated[
+        str, typer.Option(help="empty, traffic, or a params scenario (D1, D2)")
+    ] = "empty",
+    seed: int = 0,
+    max_distance: Annotated[float | None, typer.Option(help="end after this many m")] = None,
+    max_time: Annotated[float | None, typer.Option(help="end after this race time, s")] = None,
+    speed: Annotated[float, typer.Option(help="target of the Python policies, km/h")] = 80.0,
+    csv: Annotated[Path | None, typer.Option(help="write the SCR-style log here")] = None,
+) -> None:
+    """Drive one episode and print how it ended."""
+    from pernn.logs import setup_logging
+    from pernn.torcs import policies
+    from pernn.torcs.episode import run_episode, run_expert
+
+    setup_logging()
+    try:
+        if policy is PolicyName.expert:
+            ep = run_expert(
+                track, scenario, seed, log_csv=csv, max_distance=max_distance, max_time=max_time
+            )
+        else:
+            pol: dict[PolicyName, policies.Policy] = {
+                PolicyName.centre: policies.CentreLine(speed),
+                PolicyName.steer_left: policies.SteerHard(1.0),
+                PolicyName.steer_right: policies.SteerHard(-1.0),
+            }
+            ep = run_episode(
+                track, pol[policy], scenario, seed, max_distance, max_time, log_csv=csv
+            )
+    except PernnError as exc:
+        _fail(exc)
+    for key, value in ep.manifest_row().items():
+        typer.echo(f"{key:18s} {value}")
+    typer.echo(f"{'ticks_per_s':18s} {ep.ticks_per_s:.0f}")
+
+
+@app.command()
+def collect(
+    out_dir: Annotated[Path | None, typer.Option(help="default: collect_torcs.out_dir")] = None,
+    report: Annotated[Path | None, typer.Option(help="also write the summary JSON")] = None,
+) -> None:
+    """Run the D1/D2 expert collection (the collect_torcs stage)."""
+    from pernn import io
+    from pernn.logs import setup_logging
+    from pernn.torcs import collect as collect_mod
+    from pernn.torcs.config import load_collect_config, load_torcs_config
+
+    setup_logging()
+    try:
+        manifest = collect_mod.collect(load_collect_config(), load_torcs_config(), out_dir)
+    except PernnError as exc:
+        _fail(exc)
+    summary = collect_mod.summary(manifest, manifest.attrs.get("wall_s"))
+    if report is not None:
+        io.write_json(summary, report)
+    typer.echo(collect_mod.expert_table(manifest).to_string(index=False))
+    typer.echo(
+        f"{summary['episodes']} episodes, {summary['ticks']} ticks, {summary['failed']} failed"
+    )
