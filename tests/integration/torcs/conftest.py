@@ -1,0 +1,71 @@
+"""Shared fixtures of the real-TORCS tests: the installed simulator, and a check after every
+test that no simulator process outlived it."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from pernn.config import PROJECT_ROOT
+from pernn.errors import SimulatorError
+from pernn.torcs.config import TorcsConfig, load_torcs_config
+from pernn.torcs.install import check_installed
+
+
+@pytest.fixture(scope="session")
+def torcs_cfg() -> TorcsConfig:
+    cfg = load_torcs_config(PROJECT_ROOT / "params.yaml")
+    try:
+        check_installed(cfg)
+    except SimulatorError as exc:
+        pytest.fail(
+            f"{exc}\n(the torcs tests need `make torcs`; deselect them with -m 'not torcs')"
+        )
+    return cfg
+
+
+def torcs_processes(local_dir: Path) -> list[tuple[int, str]]:
+    """torcs-bin processes started from this checkout, or unreaped children of this process."""
+    found = []
+    me = os.getpid()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        comm = stat[stat.index("(") + 1 : stat.rindex(")")]
+        ppid = int(stat[stat.rindex(")") + 2 :].split()[1])
+        ours = "torcs-bin" in cmdline and str(local_dir) in cmdline
+        zombie_child = comm.startswith("torcs-bin") and ppid == me
+        if ours or zombie_child:
+            found.append((int(entry.name), cmdline or comm))
+    return found
+
+
+def wait_gone(local_dir: Path, timeout: float = 3.0) -> list[tuple[int, str]]:
+    deadline = time.monotonic() + timeout
+    left = torcs_processes(local_dir)
+    while left and time.monotonic() < deadline:
+        time.sleep(0.05)
+        left = torcs_processes(local_dir)
+    return left
+
+
+@pytest.fixture(autouse=True)
+def no_orphans(torcs_cfg: TorcsConfig):
+    """After every TORCS test: no simulator process may be left behind (and the run folders
+    kept for failed episodes are tidied away)."""
+    runs = torcs_cfg.local_dir / "runs"
+    before = set(runs.iterdir()) if runs.exists() else set()
+    yield
+    left = wait_gone(torcs_cfg.local_dir)
+    for path in (set(runs.iterdir()) if runs.exists() else set()) - before:
+        shutil.rmtree(path, ignore_errors=True)
+    assert not left, f"simulator processes left behind: {left}"
