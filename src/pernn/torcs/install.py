@@ -117,13 +117,17 @@ class Layout:
 # ------------------------------------------------------------------------------------ checks
 
 
-def _run(cmd: Sequence[str], *, cwd: Path | None = None, sudo: bool = False) -> str:
+def _run(
+    cmd: Sequence[str], *, cwd: Path | None = None, sudo: bool = False, stdin: str | None = None
+) -> str:
     """Run a command, return its stdout; a failure raises SimulatorError with its stderr."""
     full = [*(_sudo_prefix() if sudo else []), *cmd]
     log.debug("run: %s", " ".join(full))
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive", LC_ALL="C")
     try:
-        proc = subprocess.run(full, cwd=cwd, env=env, capture_output=True, text=True, check=False)
+        proc = subprocess.run(
+            full, cwd=cwd, env=env, input=stdin, capture_output=True, text=True, check=False
+        )
     except FileNotFoundError:
         raise SimulatorError(f"command not found: {full[0]}") from None
     if proc.returncode != 0:
@@ -273,7 +277,7 @@ def _ensure_deb_src() -> None:
         if os.geteuid() == 0:
             SRC_ENTRY.write_text(SRC_ENTRY_TEXT)
         else:
-            _run(["tee", str(SRC_ENTRY)], sudo=True)  # pragma: no cover - needs sudo
+            _run(["tee", str(SRC_ENTRY)], sudo=True, stdin=SRC_ENTRY_TEXT)  # pragma: no cover
     log.info("apt-get update (source indexes)")
     _run(["apt-get", "update", "-qq"], sudo=True)
     probe = subprocess.run(

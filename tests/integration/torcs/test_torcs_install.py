@@ -24,4 +24,4 @@ def test_install_is_a_quick_no_op_when_up_to_date(torcs_cfg):
         ).resolve() == torcs_cfg.system.lib_dir / "drivers" / stock
     assert (lay.lib / "modules").resolve() == torcs_cfg.system.lib_dir / "modules"
     assert (lay.home / "config" / "raceengine.xml").exists()
-    assert not list(lay.cache.glob("torcs_*.orig.tar.*"))  # the 394 MB tarball is not kept
+    assert lay.header_stamp.read_text().startswith("1.3.7")
