@@ -7,6 +7,9 @@ Output (one DVC output folder, built in a temporary sibling and swapped in when 
     <out_dir>/<scenario>/<track>/episode-<k>.csv    one file per episode (79 SCR columns)
     <out_dir>/manifest.csv                          one row per episode: status, reason, ...
 
+Both are deterministic (berniw and the simulator are; the noise and traffic come from the seed),
+so a rerun reproduces the same files; wall times go to the metrics report only.
+
 Episode ``k`` of a scenario uses seed ``collect_torcs.seed + k``; the seed draws the traffic
 (how many opponents, which, and our grid slot) and the steering noise of the noisy episodes.
 """
@@ -115,11 +118,18 @@ def collect(
     with io.atomic_dir(out_dir) as tmp:
         with ThreadPoolExecutor(max_workers=max(1, cfg.workers)) as pool:
             futures = [pool.submit(run_job, job, tmp, cfg, tcfg) for job in jobs]
-            bar = tqdm(total=len(jobs), desc="collect_torcs", unit="ep", disable=not progress)
+            bar = tqdm(
+                total=len(jobs),
+                desc="collect_torcs",
+                unit="ep",
+                disable=not progress,
+                mininterval=2,
+            )
             for fut in as_completed(futures):
                 ep = fut.result()
                 row = ep.manifest_row()
                 row["file"] = "" if ep.csv is None else str(ep.csv)
+                del row["wall_s"]  # keep the raw data deterministic: timings go to the report
                 rows.append(row)
                 bar.update(1)
                 bar.set_postfix_str(f"{ep.scenario} {ep.track} {ep.status.label}")
