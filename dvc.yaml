@@ -200,46 +200,45 @@ stages:
     outs:
       - data/processed/nee/gaps.parquet
 
-  train_nee:
-    matrix:
-      model: ${train_nee.models}
-      seed: ${train_nee.seeds}
-    cmd: >-
-      ${python} pipelines/train_nee.py --model ${item.model} --seed ${item.seed}
-      --out models/nee/${item.model}/seed_${item.seed}
-      --metrics metrics/nee/train/${item.model}/seed_${item.seed}.json
-    deps:
-      - pipelines/train_nee.py
-      - src/pernn/nee
-      - src/pernn/nn
-      - src/pernn/train
-      - src/pernn/baselines/trees.py
-      - data/processed/flux/${nee_data.site}/train.parquet
-      - data/processed/flux/${nee_data.site}/val.parquet
-    params:
-      - nee_data
-      - nee_models
-      - physics
-      - train_nee.batch_size
-      - train_nee.lr
-      - train_nee.weight_decay
-      - train_nee.loss_scale
-      - train_nee.scheduler
-      - train_nee.grad_clip
-      - train_nee.threads
-      - train_nee.schedules
-    outs:
-      - models/nee/${item.model}/seed_${item.seed}
-    metrics:
-      - metrics/nee/train/${item.model}/seed_${item.seed}.json:
-          cache: false
+  train_nee:                      # one stage per model; its seeds train inside it
+    foreach: ${train_nee.models}
+    do:
+      cmd: >-
+        ${python} pipelines/train_nee.py --model ${item} --out models/nee/${item}
+        --metrics metrics/nee/train/${item}.json
+      deps:
+        - pipelines/train_nee.py
+        - src/pernn/nee
+        - src/pernn/nn
+        - src/pernn/train
+        - src/pernn/baselines/trees.py
+        - data/processed/flux/${nee_data.site}/train.parquet
+        - data/processed/flux/${nee_data.site}/val.parquet
+      params:
+        - nee_data
+        - nee_models
+        - physics
+        - train_nee.seeds
+        - train_nee.batch_size
+        - train_nee.lr
+        - train_nee.weight_decay
+        - train_nee.loss_scale
+        - train_nee.scheduler
+        - train_nee.grad_clip
+        - train_nee.threads
+        - train_nee.schedules
+      outs:
+        - models/nee/${item}
+      metrics:
+        - metrics/nee/train/${item}.json:
+            cache: false
 
   evaluate_nee:
     foreach: ${train_nee.models}
     do:
       cmd: >-
-        ${python} pipelines/evaluate_nee.py --model ${item} --models models/nee
-        --train-metrics metrics/nee/train --gaps data/processed/nee/gaps.parquet
+        ${python} pipelines/evaluate_nee.py --model ${item} --models models/nee/${item}
+        --train-metrics metrics/nee/train/${item}.json --gaps data/processed/nee/gaps.parquet
         --out results/nee/${item} --metrics metrics/nee/eval/${item}.json
       deps:
         - pipelines/evaluate_nee.py
@@ -247,7 +246,7 @@ stages:
         - src/pernn/metrics.py
         - src/pernn/baselines/mds.py
         - models/nee/${item}
-        - metrics/nee/train/${item}
+        - metrics/nee/train/${item}.json
         - data/processed/flux/${nee_data.site}/model_table.parquet
         - data/processed/flux/${nee_data.site}/test.parquet
         - data/processed/nee/gaps.parquet

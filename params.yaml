@@ -235,7 +235,7 @@ nee_models:
     kind: random_forest
     use_nee_t: true
     description: RandomForest on drivers + NEE_t (the paper's one-step setting)
-    params: {n_estimators: 300, min_samples_leaf: 5, max_features: 0.5}
+    params: {n_estimators: 200, min_samples_leaf: 5, max_features: 0.5}
   rf_drivers:
     base: rf
     set: {use_nee_t: false, description: RandomForest on drivers only (a real gap-filler)}

@@ -14,13 +14,13 @@ from pernn.stage import stage
 @stage
 def main(
     model: Annotated[str, typer.Option(help="an entry of params nee_models")],
-    models: Annotated[Path, typer.Option(help="root of the trained models (models/nee)")],
-    train_metrics: Annotated[Path, typer.Option(help="root of the training summaries")],
+    models: Annotated[Path, typer.Option(help="the model's folder (models/nee/<model>)")],
+    train_metrics: Annotated[Path, typer.Option(help="its training summaries (JSON)")],
     gaps: Annotated[Path, typer.Option(help="gap table from gaps_nee")],
     out: Annotated[Path, typer.Option(help="folder for predictions and gap fills")],
     metrics: Annotated[Path, typer.Option(help="evaluation metrics (JSON)")],
 ) -> None:
-    run_evaluate(None, model, models, gaps, out, metrics, train_metrics)
+    run_evaluate(None, model, models, train_metrics, gaps, out, metrics)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""train_nee: train one NEE model (network or tree) for one seed, with MLflow tracking."""
+"""train_nee: train one NEE model (network or tree) for every seed, with MLflow tracking."""
 
 from __future__ import annotations
 
@@ -14,11 +14,10 @@ from pernn.stage import stage
 @stage
 def main(
     model: Annotated[str, typer.Option(help="an entry of params nee_models")],
-    seed: Annotated[int, typer.Option(help="random seed (weights, batches)")],
-    out: Annotated[Path, typer.Option(help="model folder: model file + history.csv")],
-    metrics: Annotated[Path, typer.Option(help="training summary (JSON, a DVC metric)")],
+    out: Annotated[Path, typer.Option(help="model folder: seed_<k>/ model file + history.csv")],
+    metrics: Annotated[Path, typer.Option(help="training summaries (JSON, a DVC metric)")],
 ) -> None:
-    run_train(None, model, seed, out, metrics)
+    run_train(None, model, None, out, metrics)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import wasserstein_distance
 
 FloatArray = NDArray[np.float64]
 
@@ -70,6 +69,8 @@ def r2(y: ArrayLike, p: ArrayLike) -> float:
 
 
 def wasserstein(y: ArrayLike, p: ArrayLike) -> float:
+    from scipy.stats import wasserstein_distance  # imported here: scipy.stats costs ~1 s
+
     yy, pp = _pair(y, p)
     return float(wasserstein_distance(yy, pp)) if yy.size else float("nan")
 

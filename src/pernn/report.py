@@ -51,6 +51,7 @@ class Table:
 
     columns: list[Column]
     rows: Sequence[tuple[str, Mapping[str, Mapping[str, float]]]]
+    not_ranked: set[str] = field(default_factory=set)  # rows never bolded as best (references)
     caption: str = ""
 
     def _stat(self, stats: Mapping[str, Mapping[str, float]], key: str) -> tuple[float, float]:
@@ -104,7 +105,9 @@ class Table:
     def _best(self) -> dict[str, str]:
         best: dict[str, str] = {}
         for c in self.columns:
-            values = [(self._stat(s, c.key)[0], n) for n, s in self.rows]
+            values = [
+                (self._stat(s, c.key)[0], n) for n, s in self.rows if n not in self.not_ranked
+            ]
             values = [(v, n) for v, n in values if math.isfinite(v)]
             if values:
                 pick = min(values) if c.lower_is_better else max(values)

@@ -130,6 +130,29 @@ class Run:
         if clean:
             mlflow.log_metrics(clean, step=step, run_id=self.run_id)
 
+    def log_history(self, history: list[dict[str, Any]], step_key: str = "global_epoch") -> None:
+        """Per-epoch metrics of a whole training in a few batched calls (one call per epoch
+        would cost seconds on a sqlite store)."""
+        if not self.active or not history:
+            return
+        import math
+        import time
+
+        import mlflow
+        from mlflow.entities import Metric
+
+        now = int(time.time() * 1000)
+        entries = [
+            Metric(key, float(value), now, int(row[step_key]))
+            for row in history
+            for key, value in row.items()
+            if "/" in key or key == "lr"
+            if isinstance(value, int | float) and math.isfinite(value)
+        ]
+        client = mlflow.MlflowClient()
+        for i in range(0, len(entries), 1000):  # MLflow's batch limit
+            client.log_batch(str(self.run_id), metrics=entries[i : i + 1000])
+
     def set_tags(self, tags: Mapping[str, Any]) -> None:
         if not self.active:
             return

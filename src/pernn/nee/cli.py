@@ -25,19 +25,19 @@ def gaps(out: Path = Path("data/processed/nee/gaps.parquet")) -> None:
 @stage
 def train(
     model: Annotated[str, typer.Option(help="an entry of params nee_models")],
-    seed: Annotated[int, typer.Option()] = 0,
-    out: Annotated[Path | None, typer.Option(help="default models/nee/<model>/seed_<k>")] = None,
+    seed: Annotated[
+        list[int] | None, typer.Option(help="seeds (default: train_nee.seeds)")
+    ] = None,
 ) -> None:
-    """Train one model for one seed (tracked in MLflow)."""
+    """Train one model for each seed into models/nee/<model>/ (tracked in MLflow)."""
     from pernn.nee.stages import run_train
 
-    out = out or Path("models/nee") / model / f"seed_{seed}"
-    summary = run_train(
-        None, model, seed, out, Path("metrics/nee/train") / model / f"seed_{seed}.json"
+    result = run_train(
+        None, model, seed, Path("models/nee") / model, Path("metrics/nee/train") / f"{model}.json"
     )
-    typer.echo(
-        f"{model} seed {seed}: val MAE {summary['val'].get('nee_next_mae', float('nan')):.4f}"
-    )
+    for k, summary in result["seeds"].items():
+        mae = summary["val"].get("nee_next_mae", float("nan"))
+        typer.echo(f"{model} seed {k}: validation MAE {mae:.4f}")
 
 
 @app.command()
@@ -49,11 +49,11 @@ def evaluate(model: Annotated[str, typer.Option(help="an entry of params nee_mod
     result = run_evaluate(
         None,
         model,
-        Path("models/nee"),
+        Path("models/nee") / model,
+        Path("metrics/nee/train") / f"{model}.json",
         Path("data/processed/nee/gaps.parquet"),
         Path("results/nee") / model,
         Path("metrics/nee/eval") / f"{model}.json",
-        Path("metrics/nee/train"),
     )
     s = result["summary"]
     typer.echo(f"{model}: test MAE {s['test/mae']['mean']:.4f} ± {s['test/mae']['sd']:.4f}")

@@ -67,16 +67,16 @@ class Inputs:
 
 
 def load_inputs(models: Sequence[str], metrics_root: Path, gaps_path: Path) -> Inputs:
-    """Read ``metrics_root/eval/<model>.json``, ``metrics_root/train/<model>/seed_<k>.json``
-    and ``metrics_root/reference.json`` (the evaluation stages' outputs)."""
+    """Read ``metrics_root/eval/<model>.json``, ``metrics_root/train/<model>.json`` and
+    ``metrics_root/reference.json`` (the training and evaluation stages' outputs)."""
     summaries, parameters, seeds = {}, {}, set()
     for m in models:
         ev = io.read_json(metrics_root / "eval" / f"{m}.json")
         summaries[m] = ev["summary"]
         seeds |= {int(s) for s in ev["seeds"]}
-        first = min(int(s) for s in ev["seeds"])
-        train = io.read_json(metrics_root / "train" / m / f"seed_{first}.json")
-        parameters[m] = int(train["parameters"]["total"])
+        train = io.read_json(metrics_root / "train" / f"{m}.json")["seeds"]
+        first = str(min(int(s) for s in train))
+        parameters[m] = int(train[first]["parameters"]["total"])
     gaps = io.read_parquet(gaps_path)
     labels = list(dict.fromkeys(gaps.sort_values("length_days")["label"]))
     reference = io.read_json(metrics_root / "reference.json")
@@ -162,7 +162,7 @@ def gap_table(inp: Inputs, cfg: ReportNeeConfig, metric: str = "mae") -> Table:
                 rows.append((name(f"{m}:{mode}", cfg), sub))
     for ref_name, values in inp.reference.items():
         rows.append((name(ref_name, cfg), _single(values)))
-    return Table(cols, rows)
+    return Table(cols, rows, not_ranked={name("partition_reco", cfg)})
 
 
 def parameter_table(inp: Inputs, cfg: ReportNeeConfig) -> str:
@@ -220,7 +220,7 @@ def _trace_figure(
     cfg: ReportNeeConfig,
     path: Path,
 ) -> pd.DataFrame:
-    fig, ax = plt.subplots(figsize=(10, 3.6))
+    fig, ax = plt.subplots(figsize=(12, 3.8))
     trace = None
     for key, frame in fills.items():
         part = frame[frame["gap_id"] == gap_id].sort_values("timestamp")
@@ -231,7 +231,7 @@ def _trace_figure(
         ax.plot(part["timestamp"], part["predicted"], ".", ms=2, label=name(key, cfg))
     ax.set_title(f"Gap-filling, {label} gap {gap_id} (night half-hours, no NEE seen inside)")
     ax.set_ylabel("NEE (µmol m-2 s-1)")
-    ax.legend(fontsize=7, ncol=4, loc="upper left")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), markerscale=3)
     fig.autofmt_xdate()
     fig.tight_layout()
     with io.atomic_path(path, suffix=".png") as tmp:
@@ -257,9 +257,10 @@ def figures(
         f = results_root / m / f"gapfill_rollout_seed_{seed}.parquet"
         if f.exists():
             fills[m] = io.read_parquet(f)
-        r = results_root / m / f"gapfill_reco_seed_{seed}.parquet"
-        if m == "pernn" and r.exists():
-            fills["pernn:reco"] = io.read_parquet(r)
+        for mode in FILL_MODES:
+            r = results_root / m / f"gapfill_{mode}_seed_{seed}.parquet"
+            if m == "pernn" and r.exists():
+                fills[f"pernn:{mode}"] = io.read_parquet(r)
     for ref in cfg.trace_references:
         f = results_root / "reference" / f"gapfill_{ref}.parquet"
         if f.exists():
@@ -368,8 +369,8 @@ def write_report(
         "Networks roll the one-step model forward from the last observation before the gap "
         "(anchored on their own Lloyd-Taylor Reco at each night's start); '(Reco, driver-only)' "
         "rows use that respiration estimate at every half-hour, '(Reco, calibrated)' rescales it "
-        "by observed/modelled night NEE over the week before the gap. † the partitioning was "
-        "fitted on all data, gaps included: a reference, not a gap-filler.\n",
+        "by observed/modelled night NEE over the week before and after the gap. † the "
+        "partitioning was fitted on all data, gaps included: a reference, not a gap-filler.\n",
         "MAE (µmol m-2 s-1):\n",
         gt.markdown(),
         "\nR²:\n",

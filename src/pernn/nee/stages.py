@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -57,52 +57,65 @@ def run_gaps(params: Mapping[str, Any] | None, out: Path) -> pd.DataFrame:
 def run_train(
     params: Mapping[str, Any] | None,
     model: str,
-    seed: int,
+    seeds: Sequence[int] | None,
     out_dir: Path,
-    metrics_path: Path | None = None,
+    metrics_path: Path,
 ) -> dict[str, Any]:
-    """Train one model for one seed (stage ``train_nee``); the summary goes to ``metrics_path``
-    (default: ``seed_<k>.json`` beside the model folder)."""
+    """Train one model for each seed (stage ``train_nee@<model>``) into
+    ``out_dir/seed_<k>/``; the per-seed summaries go to ``metrics_path``."""
     params = params or load_params()
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    seeds = list(train_cfg.seeds if seeds is None else seeds)
     entry = _entry(params, model)
     splits = load_splits(data_cfg, ("train", "val"))
     physics = get_section(params, "physics") if "physics" in params else {}
     ctx = TrainContext(
         data_version=data_version(data_cfg),
         git_commit=git_commit(),
-        dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"train_nee@{model}-{seed}"),
+        dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"train_nee@{model}"),
     )
-    log_params = flatten(
-        {
-            "model": to_dict(entry),
-            "nee_data": to_dict(data_cfg),
-            "train": {k: v for k, v in to_dict(train_cfg).items() if k != "schedules"},
-            "schedule": to_dict(train_cfg.schedules.get(getattr(entry, "schedule", ""), ())),
-            "physics": physics,
-            "seed": seed,
-        }
-    )
-    summary = train_one(
-        model, entry, splits, train_cfg, physics, seed, out_dir, _tracker(params), ctx, log_params
-    )
-    io.write_json(summary, metrics_path or out_dir.parent / f"{out_dir.name}.json")
-    return summary
-
-
-def train_metrics_path(metrics_root: Path, model: str, seed: int) -> Path:
-    return metrics_root / model / f"seed_{seed}.json"
+    tracker = _tracker(params)
+    summaries: dict[str, Any] = {}
+    with io.atomic_dir(out_dir) as tmp:
+        for seed in seeds:
+            log_params = flatten(
+                {
+                    "model": to_dict(entry),
+                    "nee_data": to_dict(data_cfg),
+                    "train": {k: v for k, v in to_dict(train_cfg).items() if k != "schedules"},
+                    "schedule": to_dict(
+                        train_cfg.schedules.get(getattr(entry, "schedule", ""), ())
+                    ),
+                    "physics": physics,
+                    "seed": seed,
+                }
+            )
+            summaries[str(seed)] = train_one(
+                model,
+                entry,
+                splits,
+                train_cfg,
+                physics,
+                seed,
+                tmp / f"seed_{seed}",
+                tracker,
+                ctx,
+                log_params,
+            )
+    result = {"model": model, "seeds": summaries}
+    io.write_json(result, metrics_path)
+    return result
 
 
 def run_evaluate(
     params: Mapping[str, Any] | None,
     model: str,
-    models_root: Path,
+    model_dir: Path,
+    train_metrics: Path,
     gaps_path: Path,
     out_dir: Path,
     metrics_path: Path,
-    train_metrics_root: Path | None = None,
 ) -> dict[str, Any]:
     """One-step and gap-filling evaluation of every seed of ``model`` (stage ``evaluate_nee``)."""
     params = params or load_params()
@@ -117,9 +130,10 @@ def run_evaluate(
     tracker = _tracker(params)
     per_seed: dict[int, dict[str, float]] = {}
     run_ids: dict[int, str | None] = {}
+    trained = io.read_json(train_metrics)["seeds"]
     with io.atomic_dir(out_dir) as tmp:
         for seed in train_cfg.seeds:
-            seed_dir = models_root / model / f"seed_{seed}"
+            seed_dir = model_dir / f"seed_{seed}"
             predictor = ev.load_predictor(model, entry, seed_dir)
             one, preds = ev.one_step(predictor, splits["test"], cfg)
             gap, fills = ev.gap_fill(predictor, table, gaps, data_cfg.features, nee_mean, cfg)
@@ -127,10 +141,7 @@ def run_evaluate(
             io.write_parquet(preds, tmp / f"test_predictions_seed_{seed}.parquet")
             for mode, frame in fills.items():
                 io.write_parquet(frame, tmp / f"gapfill_{mode}_seed_{seed}.parquet")
-            train_summary = io.read_json(
-                train_metrics_path(train_metrics_root or models_root, model, seed)
-            )
-            run_ids[seed] = train_summary.get("run_id")
+            run_ids[seed] = trained.get(str(seed), {}).get("run_id")
             log.info(
                 "%s seed %d: test MAE %.3f R2 %.3f", model, seed, one["test/mae"], one["test/r2"]
             )

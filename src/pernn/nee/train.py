@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from pernn.nee.data import OUTPUT, NeeSplit, problem_spec, target_std
 from pernn.nn.checkpoint import save_model
 from pernn.nn.registry import build_model, parameter_table
 from pernn.tracking import Run, Tracker, config_digest
+from pernn.train.loop import EpochCallback, FitResult, fit
 
 log = logging.getLogger(__name__)
 
@@ -73,13 +74,6 @@ def parent_group(
     return config_digest({"name": f"nee:{name}", **cfg})
 
 
-def _history_logger(run: Run) -> Any:
-    def callback(phase: str, epoch: int, global_epoch: int, metrics: Mapping[str, float]) -> None:
-        run.log_metrics(metrics, step=global_epoch)
-
-    return callback
-
-
 def train_neural(
     name: str,
     entry: NeuralEntry,
@@ -90,14 +84,26 @@ def train_neural(
     out_dir: Path,
     run: Run,
     tracker: Tracker | None = None,
+    callbacks: Sequence[EpochCallback] = (),
 ) -> dict[str, Any]:
+    """Build, train (phases from the entry's schedule) and save one network."""
     problem = problem_spec(splits["train"])
     torch.manual_seed(seed)  # the initial weights come from the seed too
     model = build_model(entry.net, problem, physics_params)
     counts = parameter_table(model)
     log.info("%s seed %d: %d parameters %s", name, seed, counts["total"], counts)
     cfg = train_cfg.train_config(entry.schedule)
-    result = fit_model(model, splits, cfg, problem, seed, run)
+    result = fit(
+        model,
+        splits["train"].tensors,
+        splits["val"].tensors,
+        cfg,
+        target_std(problem),
+        seed=seed,
+        output=OUTPUT,
+        callbacks=callbacks,
+    )
+    run.log_history(result.history)
     save_model(
         model,
         out_dir / "model.pt",
@@ -114,7 +120,7 @@ def train_neural(
         "parameters": counts,
         "phases": [vars(p) for p in result.phases],
         "samples_per_second": result.samples_per_second,
-        "val": {k[4:]: v for k, v in _best_val(result.history).items()},
+        "val": {k[4:]: v for k, v in _best_val(result).items()},
         "final_lr": final.get("lr"),
     }
     if tracker is not None and train_cfg.log_model:
@@ -124,35 +130,13 @@ def train_neural(
     return summary
 
 
-def fit_model(
-    model: torch.nn.Module,
-    splits: Mapping[str, NeeSplit],
-    cfg: Any,
-    problem: Any,
-    seed: int,
-    run: Run,
-) -> Any:
-    from pernn.train.loop import fit
-
-    return fit(
-        model,
-        splits["train"].tensors,
-        splits["val"].tensors,
-        cfg,
-        target_std(problem),
-        seed=seed,
-        output=OUTPUT,
-        callbacks=[_history_logger(run)],
-    )
-
-
-def _best_val(history: list[dict[str, Any]]) -> dict[str, float]:
-    """Validation metrics at the epoch the last phase restored (its best)."""
-    if not history:
+def _best_val(result: FitResult) -> dict[str, float]:
+    """Validation metrics at the epoch the last phase restored (its best by its monitor)."""
+    if not result.history or not result.phases:
         return {}
-    last_phase = history[-1]["phase"]
-    rows = [r for r in history if r["phase"] == last_phase]
-    best = min(rows, key=lambda r: r.get("val/nee_next_mae", r["val/loss"]))
+    last = result.phases[-1]
+    rows = [r for r in result.history if r["phase"] == last.name]
+    best = next((r for r in rows if r["epoch"] == last.best_epoch), rows[-1])
     return {k: float(v) for k, v in best.items() if k.startswith("val/")}
 
 

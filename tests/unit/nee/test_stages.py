@@ -46,7 +46,10 @@ def trained(tmp_path_factory, processed_root):
     stages.run_gaps(params, root / "gaps.parquet")
     summaries = {}
     for model in params["train_nee"]["models"]:
-        summaries[model] = stages.run_train(params, model, 0, root / "models" / model / "seed_0")
+        result = stages.run_train(
+            params, model, None, root / "models" / model, root / "train" / f"{model}.json"
+        )
+        summaries[model] = result["seeds"]["0"]
     return copy.deepcopy(params), root, summaries
 
 
@@ -55,7 +58,8 @@ def test_train_writes_models_history_and_summary(trained):
     for model, summary in summaries.items():
         d = root / "models" / model / "seed_0"
         assert (d / ("model.pt" if summary["parameters"]["total"] else "model.joblib")).exists()
-        assert io.read_json(root / "models" / model / "seed_0.json")["val"]["nee_next_mae"] > 0
+        saved = io.read_json(root / "train" / f"{model}.json")["seeds"]["0"]
+        assert saved["val"]["nee_next_mae"] > 0
         assert len(pd.read_csv(d / "history.csv")) >= 1
     assert summaries["pernn"]["parameters"]["total"] > summaries["penn"]["parameters"]["total"]
     assert [p["name"] for p in summaries["pernn"]["phases"]] == ["warm_start", "end_to_end"]
@@ -67,7 +71,8 @@ def test_evaluate_reports_one_step_and_gap_metrics(trained, model):
     result = stages.run_evaluate(
         params,
         model,
-        root / "models",
+        root / "models" / model,
+        root / "train" / f"{model}.json",
         root / "gaps.parquet",
         root / "eval" / model,
         root / "metrics" / f"{model}.json",
@@ -111,16 +116,16 @@ def test_report_has_every_row_and_the_paper_beside_ours(trained):
         stages.run_evaluate(
             params,
             model,
-            root / "models",
+            root / "models" / model,
+            root / "train" / f"{model}.json",
             root / "gaps.parquet",
             results / model,
             metrics_root / "eval" / f"{model}.json",
-            root / "models",
         )
-        # the report reads the training summaries from metrics/train/<model>/seed_<k>.json
-        d = metrics_root / "train" / model
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "seed_0.json").write_text((root / "models" / model / "seed_0.json").read_text())
+    (metrics_root / "train").mkdir(parents=True, exist_ok=True)
+    for model in params["train_nee"]["models"]:
+        src = root / "train" / f"{model}.json"
+        (metrics_root / "train" / f"{model}.json").write_text(src.read_text())
     stages.run_reference(
         params, root / "gaps.parquet", results / "reference", metrics_root / "reference.json"
     )

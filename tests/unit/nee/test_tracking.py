@@ -22,8 +22,7 @@ def test_seeds_nest_under_one_parent_with_tags_params_metrics_and_model(
     params = make_small_params(processed_root)
     params["tracking"] = {"uri": "sqlite:///ignored.db", "enabled": True}
     params["train_nee"]["log_model"] = True
-    for seed in (0, 1):
-        stages.run_train(params, "penn", seed, tmp_path / "models" / "penn" / f"seed_{seed}")
+    stages.run_train(params, "penn", [0, 1], tmp_path / "models" / "penn", tmp_path / "t.json")
     client = mlflow.MlflowClient(tracking_uri=mlflow_store)
     exp = client.get_experiment_by_name("nee")
     runs = client.search_runs([exp.experiment_id])
@@ -43,5 +42,6 @@ def test_seeds_nest_under_one_parent_with_tags_params_metrics_and_model(
     assert child.data.metrics["val/nee_next_mae"] > 0 and child.data.metrics["parameters"] > 0
     history = client.get_metric_history(child.info.run_id, "train/loss")
     assert len(history) >= 2  # one point per epoch
+    assert [m.step for m in history] == list(range(len(history)))
     logged = mlflow.pytorch.load_model(f"runs:/{child.info.run_id}/model")
     assert logged is not None
