@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import sys
 from collections.abc import Callable
 from typing import ParamSpec, TypeVar
 
@@ -26,7 +27,7 @@ def stage(func: Callable[P, R]) -> Callable[P, R]:
         try:
             return func(*args, **kwargs)
         except PernnError as exc:
-            log.error("%s", exc)
+            print(f"error: {exc}", file=sys.stderr)  # one line, no traceback, no log prefix
             raise SystemExit(1) from None
 
     return wrapper
