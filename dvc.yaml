@@ -218,6 +218,8 @@ stages:
         - nee_data
         - nee_models
         - physics
+        - profile
+        - profiles
         - train_nee.seeds
         - train_nee.batch_size
         - train_nee.lr
@@ -253,6 +255,8 @@ stages:
       params:
         - nee_data
         - evaluate_nee
+        - profile
+        - profiles
         - train_nee.seeds
       outs:
         - results/nee/${item}

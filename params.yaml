@@ -5,6 +5,16 @@ tracking:
   uri: sqlite:///mlflow.db        # MLflow tracking store at the repository root (gitignored)
   enabled: true
 
+# One switch for seeds and budgets: `quick` (the default for `dvc repro` and CI smoke runs) or
+# `paper` (the full protocol). A profile replaces the dotted keys it lists; everything else keeps
+# the base value written in its section. Try: dvc exp run -S profile=paper
+profile: quick
+profiles:
+  quick:
+    train_nee.seeds: [0, 1, 2]
+  paper:
+    train_nee.seeds: [0, 1, 2, 3, 4]
+
 # --- TORCS (real simulator, Debian torcs 1.3.7 + our bridge robot; docs/torcs.md) -------------
 torcs:
   local_dir: .torcs               # project-local install (gitignored): headers, robot, lib/home dirs
@@ -250,7 +260,7 @@ nee_models:
 
 train_nee:
   models: [pernn, pernn_noskip, penn, penn_noskip, pinn, fcnn, rf, rf_drivers, xgb, xgb_drivers]
-  seeds: [0, 1, 2, 3, 4]
+  seeds: [0, 1, 2, 3, 4]          # base value; the active profile sets it (profiles:)
   batch_size: 256
   lr: 0.001
   weight_decay: 0.0

@@ -36,8 +36,9 @@ def params_path() -> Path:
     return local if local.exists() else PROJECT_ROOT / "params.yaml"
 
 
-def load_params(path: Path | None = None) -> dict[str, Any]:
-    """The whole params file as a dict."""
+def load_params(path: Path | None = None, apply_profile: bool = True) -> dict[str, Any]:
+    """The whole params file as a dict, with the active profile's overrides applied
+    (see :func:`apply_profile`)."""
     path = path or params_path()
     try:
         with open(path, encoding="utf-8") as fh:
@@ -48,7 +49,40 @@ def load_params(path: Path | None = None) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
-    return data
+    return with_profile(data) if apply_profile else data
+
+
+def with_profile(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Apply the active profile: ``profile: quick`` selects ``profiles.quick``, a mapping of
+    dotted keys to values that replace the base values (e.g. ``train_nee.seeds: [0, 1, 2]``).
+    One switch (``dvc exp run -S profile=paper``) changes seeds and budgets everywhere.
+
+    >>> with_profile({"profile": "q", "profiles": {"q": {"a.b": 2}}, "a": {"b": 1, "c": 3}})["a"]
+    {'b': 2, 'c': 3}
+    """
+    out = copy.deepcopy(dict(params))
+    name = out.get("profile")
+    if name is None:
+        return out
+    profiles = out.get("profiles") or {}
+    if name not in profiles:
+        raise ConfigError(
+            f"params.yaml: profile {name!r} is not defined under profiles: "
+            f"(have {sorted(profiles)})"
+        )
+    for dotted, value in (profiles[name] or {}).items():
+        node = out
+        parts = str(dotted).split(".")
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(
+                    f"params.yaml: profiles.{name}: {dotted!r} names no existing section"
+                )
+            node = node[part]
+        if parts[-1] not in node:
+            raise ConfigError(f"params.yaml: profiles.{name}: {dotted!r} names no existing key")
+        node[parts[-1]] = copy.deepcopy(value)
+    return out
 
 
 def get_section(params: Mapping[str, Any], name: str) -> Any:

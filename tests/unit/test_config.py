@@ -84,3 +84,19 @@ def test_expand_variants_resolves_chains_and_rejects_bad_keys():
         expand_variants({"a": {"base": "b"}, "b": {"base": "a"}})
     with pytest.raises(ConfigError, match="unknown 'c'"):
         expand_variants({"a": {"base": "c"}})
+
+
+def test_profile_overrides_dotted_keys_and_rejects_unknown(tmp_path):
+    from pernn.config import load_params, with_profile
+
+    p = tmp_path / "params.yaml"
+    p.write_text(
+        "profile: quick\nprofiles:\n  quick: {train.seeds: [0]}\n  paper: {train.seeds: [0, 1]}\n"
+        "train: {seeds: [9], lr: 0.1}\n"
+    )
+    assert load_params(p)["train"] == {"seeds": [0], "lr": 0.1}
+    assert load_params(p, apply_profile=False)["train"]["seeds"] == [9]
+    with pytest.raises(ConfigError, match="profile 'fast' is not defined"):
+        with_profile({"profile": "fast", "profiles": {"quick": {}}})
+    with pytest.raises(ConfigError, match="names no existing key"):
+        with_profile({"profile": "q", "profiles": {"q": {"train.sedes": [1]}}, "train": {}})
