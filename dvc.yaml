@@ -200,20 +200,59 @@ stages:
     outs:
       - data/processed/nee/gaps.parquet
 
-  train_nee:                      # one stage per model; its seeds train inside it
+  tune_nee:                       # one Optuna study per model (docs/tuning.md); budget 0 = no-op
     foreach: ${train_nee.models}
     do:
       cmd: >-
-        ${python} pipelines/train_nee.py --model ${item} --out models/nee/${item}
-        --metrics metrics/nee/train/${item}.json
+        ${python} pipelines/tune_nee.py --model ${item} --out params/tuned_nee/${item}.yaml
+        --metrics metrics/nee/tune/${item}.json
       deps:
-        - pipelines/train_nee.py
+        - pipelines/tune_nee.py
+        - src/pernn/tune
         - src/pernn/nee
         - src/pernn/nn
         - src/pernn/train
         - src/pernn/baselines/trees.py
         - data/processed/flux/${nee_data.site}/train.parquet
         - data/processed/flux/${nee_data.site}/val.parquet
+      params:                     # not `tune:` (storage, workers): how, not what
+        - nee_data
+        - nee_models
+        - physics
+        - profile
+        - profiles
+        - tune_nee
+        - train_nee.batch_size
+        - train_nee.lr
+        - train_nee.weight_decay
+        - train_nee.loss_scale
+        - train_nee.scheduler
+        - train_nee.grad_clip
+        - train_nee.threads
+        - train_nee.schedules
+      outs:
+        - params/tuned_nee/${item}.yaml:
+            cache: false          # small, readable, versioned in git
+      metrics:
+        - metrics/nee/tune/${item}.json:
+            cache: false
+
+  train_nee:                      # one stage per model; its seeds train inside it
+    foreach: ${train_nee.models}
+    do:
+      cmd: >-
+        ${python} pipelines/train_nee.py --model ${item} --out models/nee/${item}
+        --metrics metrics/nee/train/${item}.json --tuned params/tuned_nee/${item}.yaml
+      deps:
+        - pipelines/train_nee.py
+        - src/pernn/nee
+        - src/pernn/nn
+        - src/pernn/train
+        - src/pernn/tune/overrides.py
+        - src/pernn/baselines/trees.py
+        - data/processed/flux/${nee_data.site}/train.parquet
+        - data/processed/flux/${nee_data.site}/val.parquet
+        - params/tuned_nee/${item}.yaml
       params:
         - nee_data
         - nee_models
@@ -229,6 +268,7 @@ stages:
         - train_nee.grad_clip
         - train_nee.threads
         - train_nee.schedules
+        - train_nee.use_tuned
       outs:
         - models/nee/${item}
       metrics:
@@ -312,3 +352,66 @@ stages:
     metrics:
       - reports/nee_summary.json:
           cache: false
+
+# `dvc plots show` (writes dvc_plots/index.html) and `dvc plots diff`: learning curves from the
+# training histories, gap-fill traces from the report, and the report's PNG figures.
+plots:
+  - nee_learning_curves:
+      title: NEE, validation MAE of NEE_t+1 per epoch (seed 0, both phases)
+      template: linear
+      x: global_epoch
+      x_label: epoch
+      y_label: validation MAE (µmol m-2 s-1)
+      y:
+        models/nee/pernn/seed_0/history.csv: val/nee_next_mae
+        models/nee/pernn_noskip/seed_0/history.csv: val/nee_next_mae
+        models/nee/penn/seed_0/history.csv: val/nee_next_mae
+        models/nee/penn_noskip/seed_0/history.csv: val/nee_next_mae
+        models/nee/pinn/seed_0/history.csv: val/nee_next_mae
+        models/nee/fcnn/seed_0/history.csv: val/nee_next_mae
+  - nee_train_loss:
+      title: NEE, training loss per epoch (seed 0)
+      template: linear
+      x: global_epoch
+      x_label: epoch
+      y_label: train loss (scaled)
+      y:
+        models/nee/pernn/seed_0/history.csv: train/loss
+        models/nee/penn/seed_0/history.csv: train/loss
+        models/nee/pinn/seed_0/history.csv: train/loss
+        models/nee/fcnn/seed_0/history.csv: train/loss
+  - nee_gap_1d:
+      title: NEE gap-filling, a one-day gap (no NEE seen inside)
+      template: linear
+      x: hours
+      x_label: hours since the first scored half-hour
+      y_label: NEE (µmol m-2 s-1)
+      y:
+        reports/nee/trace_1d.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+  - nee_gap_1w:
+      title: NEE gap-filling, a one-week gap
+      template: linear
+      x: hours
+      x_label: hours since the first scored half-hour
+      y_label: NEE (µmol m-2 s-1)
+      y:
+        reports/nee/trace_1w.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+  - nee_gap_1m:
+      title: NEE gap-filling, a one-month gap
+      template: linear
+      x: hours
+      x_label: hours since the first scored half-hour
+      y_label: NEE (µmol m-2 s-1)
+      y:
+        reports/nee/trace_1m.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+  - nee_gap_1q:
+      title: NEE gap-filling, a one-quarter gap
+      template: linear
+      x: hours
+      x_label: hours since the first scored half-hour
+      y_label: NEE (µmol m-2 s-1)
+      y:
+        reports/nee/trace_1q.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+  - reports/nee/learning_curves.png
+  - reports/nee/physics_vs_observed.png
+  - reports/nee/gap_1w.png

@@ -12,8 +12,10 @@ profile: quick
 profiles:
   quick:
     train_nee.seeds: [0, 1, 2]
+    tune_nee.n_trials: 0          # no tuning: the tune stages write `tuned: false` (a no-op)
   paper:
     train_nee.seeds: [0, 1, 2, 3, 4]
+    tune_nee.n_trials: 50
 
 # --- TORCS (real simulator, Debian torcs 1.3.7 + our bridge robot; docs/torcs.md) -------------
 torcs:
@@ -269,6 +271,7 @@ train_nee:
   grad_clip: null                 # max gradient norm, or null
   threads: 1
   log_model: true
+  use_tuned: true                 # apply params/tuned_nee/<model>.yaml when a study found one
   schedules:
     physics_encoded:              # PERNN, PENN and their NoSkip forms
       - name: warm_start          # Phase I: the learning block on the partitioning's E0, rb and dT/dt
@@ -309,6 +312,93 @@ train_nee:
         trainable: [all]
         losses: {nee_next: 1.0}
         early_stopping: {monitor: val/nee_next_mae, patience: 30}
+
+# --- tuning (docs/tuning.md): one Optuna study per model; the best trial -> params/tuned_nee/ --
+tune:                             # how studies run; not a DVC dependency (results do not change)
+  storage: sqlite:///optuna.db    # or postgresql+psycopg2://user@host/db for many workers/machines
+  workers: 1                      # worker processes per study on this machine
+  heartbeat_s: 10                 # running trials record a heartbeat this often ...
+  grace_s: 60                     # ... one silent for longer (its worker died) is failed
+  max_retry: 1                    # a lost trial's parameters are queued again this many times
+  poll_s: 1.0
+
+tune_nee:                         # what the tune_nee@<model> stages search
+  n_trials: 50                    # finished (complete + pruned) trials per model; base value: the
+                                  # active profile sets it (quick: 0 = no tuning, paper: 50)
+  metric: val/nee_next_mae        # the objective, on the validation split only
+  direction: minimize
+  seed: 0                         # sampler seed (each worker and each resume draws a derived one)
+  trial_seed: 0                   # training seed inside trials; train_nee then uses all seeds
+  timeout_s: null                 # per study
+  enqueue_default: true           # trial 0 = the configuration above (tuning never reports worse)
+  sampler: {kind: tpe, n_startup_trials: 10, multivariate: true}
+  pruner: {kind: median, n_startup_trials: 5, n_warmup_steps: 10}   # per epoch of the last phase
+  spaces:                         # per model family: schedule name (networks) or tree kind
+    physics_encoded:              # targets: model.<nee_models entry key>, train.<train_nee key>,
+                                  # phase.<phase name>.<key> (docs/tuning.md)
+      lr: {type: float, low: 3.0e-4, high: 1.0e-2, log: true, targets: [train.lr]}
+      batch_size: {type: categorical, choices: [64, 128, 256, 512], targets: [train.batch_size]}
+      encoder: {type: layers, width: [16, 96], depth: [1, 3], targets: [model.net.encoder.hidden]}
+      heads:
+        type: layers
+        width: [8, 48]
+        depth: [1, 2]
+        targets: [model.net.heads.k.block.hidden, model.net.heads.dT.block.hidden]
+      residual:                   # PERNN forms only (PENN has no residual)
+        type: layers
+        width: [4, 48]
+        depth: [1, 3]
+        shrink: 0.5               # [16, 8]: width 16, depth 2
+        targets: [model.net.residual.block.hidden]
+        optional: true
+      aux_weight:                 # Phase II weight of the intermediate terms (the paper's L2)
+        type: float
+        low: 0.01
+        high: 1.0
+        log: true
+        targets: [phase.end_to_end.losses.e0, phase.end_to_end.losses.rb,
+                  phase.end_to_end.losses.dta_dt]
+      dnee_weight:
+        {type: float, low: 0.01, high: 1.0, log: true, targets: [phase.end_to_end.losses.dnee.weight]}
+      warm_start_epochs: {type: int, low: 5, high: 80, targets: [phase.warm_start.epochs]}
+      patience:
+        {type: int, low: 10, high: 60, step: 5, targets: [phase.end_to_end.early_stopping.patience]}
+    pinn:
+      lr: {type: float, low: 3.0e-4, high: 1.0e-2, log: true, targets: [train.lr]}
+      batch_size: {type: categorical, choices: [64, 128, 256, 512], targets: [train.batch_size]}
+      encoder: {type: layers, width: [16, 96], depth: [1, 3], targets: [model.net.encoder.hidden]}
+      heads:
+        type: layers
+        width: [8, 48]
+        depth: [1, 2]
+        targets: [model.net.heads.k.block.hidden, model.net.heads.dT.block.hidden]
+      direct: {type: layers, width: [8, 48], depth: [1, 2], targets: [model.net.direct.block.hidden]}
+      aux_weight:
+        type: float
+        low: 0.01
+        high: 1.0
+        log: true
+        targets: [phase.end_to_end.losses.e0, phase.end_to_end.losses.rb,
+                  phase.end_to_end.losses.dta_dt]
+      physics_weight:             # weight of the ODE residual in the loss
+        {type: float, low: 0.1, high: 10.0, log: true, targets: [phase.end_to_end.losses.physics.weight]}
+      warm_start_epochs: {type: int, low: 5, high: 80, targets: [phase.warm_start.epochs]}
+      patience:
+        {type: int, low: 10, high: 60, step: 5, targets: [phase.end_to_end.early_stopping.patience]}
+    fcnn:
+      lr: {type: float, low: 3.0e-4, high: 1.0e-2, log: true, targets: [train.lr]}
+      batch_size: {type: categorical, choices: [64, 128, 256, 512], targets: [train.batch_size]}
+      encoder: {type: layers, width: [16, 96], depth: [1, 3], targets: [model.net.encoder.hidden]}
+      direct: {type: layers, width: [8, 48], depth: [1, 2], targets: [model.net.direct.block.hidden]}
+      patience: {type: int, low: 10, high: 60, step: 5, targets: [phase.fit.early_stopping.patience]}
+    random_forest:
+      n_estimators: {type: int, low: 100, high: 600, step: 50, targets: [model.params.n_estimators]}
+      min_samples_leaf: {type: int, low: 1, high: 30, log: true, targets: [model.params.min_samples_leaf]}
+      max_features: {type: float, low: 0.2, high: 1.0, targets: [model.params.max_features]}
+    xgboost:                      # XGBoost stops early on validation: n_estimators is a cap
+      n_estimators: {type: int, low: 200, high: 2000, step: 100, targets: [model.params.n_estimators]}
+      max_depth: {type: int, low: 2, high: 10, targets: [model.params.max_depth]}
+      learning_rate: {type: float, low: 0.005, high: 0.2, log: true, targets: [model.params.learning_rate]}
 
 nee_gaps:                         # artificial gaps in the test period (docs/nee.md)
   lengths_days: {1d: 1, 1w: 7, 1m: 30, 1q: 91}

@@ -1,4 +1,5 @@
-"""train_nee: train one NEE model (network or tree) for every seed, with MLflow tracking."""
+"""train_nee: train one NEE model (network or tree) for every seed, with MLflow tracking;
+the tuned configuration applies when ``train_nee.use_tuned`` and the tune stage found one."""
 
 from __future__ import annotations
 
@@ -16,8 +17,11 @@ def main(
     model: Annotated[str, typer.Option(help="an entry of params nee_models")],
     out: Annotated[Path, typer.Option(help="model folder: seed_<k>/ model file + history.csv")],
     metrics: Annotated[Path, typer.Option(help="training summaries (JSON, a DVC metric)")],
+    tuned: Annotated[
+        Path | None, typer.Option(help="the tune stage's best configuration (tuned file)")
+    ] = None,
 ) -> None:
-    run_train(None, model, None, out, metrics)
+    run_train(None, model, None, out, metrics, tuned)
 
 
 if __name__ == "__main__":

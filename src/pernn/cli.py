@@ -7,6 +7,8 @@ import typer
 from pernn.flux.cli import app as flux_app
 from pernn.nee.cli import app as nee_app
 from pernn.torcs.cli import app as torcs_app
+from pernn.tune.cli import app as tune_app
+from pernn.ui import ui
 
 app = typer.Typer(
     help="Physics-encoded residual networks: flux NEE gap-filling and TORCS steering.",
@@ -31,6 +33,8 @@ def version() -> None:
 app.add_typer(nee_app, name="nee")
 app.add_typer(flux_app, name="flux")
 app.add_typer(torcs_app, name="torcs")
+app.add_typer(tune_app, name="tune")
+app.command()(ui)
 
 if __name__ == "__main__":
     app()

@@ -193,6 +193,11 @@ class Tracker:
             exp = mlflow.set_experiment(experiment)
             self._experiment_id = exp.experiment_id
 
+    @property
+    def experiment_id(self) -> str | None:
+        """The MLflow experiment's id (None when tracking is off)."""
+        return self._experiment_id
+
     def parent(self, name: str, group: str, tags: Mapping[str, Any]) -> Run:
         """The parent run tagged ``group`` (created on first use, reused by later seeds)."""
         if not self.enabled:

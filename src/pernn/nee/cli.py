@@ -29,11 +29,17 @@ def train(
         list[int] | None, typer.Option(help="seeds (default: train_nee.seeds)")
     ] = None,
 ) -> None:
-    """Train one model for each seed into models/nee/<model>/ (tracked in MLflow)."""
+    """Train one model for each seed into models/nee/<model>/ (tracked in MLflow); applies
+    params/tuned_nee/<model>.yaml when it holds a tuned configuration (train_nee.use_tuned)."""
     from pernn.nee.stages import run_train
 
     result = run_train(
-        None, model, seed, Path("models/nee") / model, Path("metrics/nee/train") / f"{model}.json"
+        None,
+        model,
+        seed,
+        Path("models/nee") / model,
+        Path("metrics/nee/train") / f"{model}.json",
+        Path("params/tuned_nee") / f"{model}.yaml",
     )
     for k, summary in result["seeds"].items():
         mae = summary["val"].get("nee_next_mae", float("nan"))

@@ -53,6 +53,7 @@ class TrainNeeConfig:
     scheduler: SchedulerConfig | None = None
     threads: int = 1
     log_model: bool = True  # log each seed's model to MLflow (signature + input example)
+    use_tuned: bool = True  # apply the tune stage's best configuration (when it found one)
 
     def train_config(self, schedule: str) -> TrainConfig:
         if schedule not in self.schedules:
@@ -110,6 +111,55 @@ def load_models(params: Mapping[str, Any] | None = None) -> dict[str, ModelEntry
                 f" got {kind!r}"
             )
     return out
+
+
+# Keys of train_nee that are not one model's training configuration (never tuned).
+_NOT_TUNABLE = ("models", "seeds", "schedules", "use_tuned", "log_model")
+
+
+def config_tree(params: Mapping[str, Any], model: str) -> dict[str, Any]:
+    """What tuning may change for ``model``, as plain data with three roots: ``model`` (its
+    resolved nee_models entry), ``train`` (train_nee settings such as ``lr``, ``batch_size``)
+    and ``phase`` (its schedule's phases by name; networks only)."""
+    raw = expand_variants(get_section(params, "nee_models"), where="nee_models")
+    if model not in raw:
+        raise ConfigError(f"params.yaml: nee_models has no {model!r}; have {sorted(raw)}")
+    entry = raw[model]
+    train = get_section(params, "train_nee")
+    tree: dict[str, Any] = {
+        "model": entry,
+        "train": {k: v for k, v in train.items() if k not in _NOT_TUNABLE},
+        "phase": {},
+    }
+    if entry.get("kind") == "neural":
+        schedule = entry.get("schedule")
+        phases = (train.get("schedules") or {}).get(schedule)
+        if phases is None:
+            raise ConfigError(f"params.yaml: train_nee.schedules has no {schedule!r} ({model})")
+        tree["phase"] = {str(ph["name"]): ph for ph in phases}
+    return tree
+
+
+def configured(
+    params: Mapping[str, Any], model: str, overrides: Mapping[str, Any]
+) -> tuple[ModelEntry, TrainNeeConfig]:
+    """``model``'s entry and training configuration with ``overrides`` (dotted keys of
+    :func:`config_tree`, e.g. from the tuned file) applied."""
+    from pernn.tune.overrides import apply_overrides
+
+    tree = apply_overrides(config_tree(params, model), overrides)
+    entry_raw = tree["model"]
+    where = f"nee_models.{model} (tuned)"
+    entry: ModelEntry
+    if entry_raw.get("kind") == "neural":
+        entry = from_dict(NeuralEntry, entry_raw, where=where)
+    else:
+        entry = from_dict(TreeEntry, entry_raw, where=where)
+    train = dict(get_section(params, "train_nee"))
+    train.update(tree["train"])
+    if isinstance(entry, NeuralEntry):
+        train["schedules"] = {**train["schedules"], entry.schedule: list(tree["phase"].values())}
+    return entry, from_dict(TrainNeeConfig, train, where="train_nee (tuned)")
 
 
 def load(name: str, cls: type[Any], params: Mapping[str, Any] | None = None) -> Any:

@@ -54,26 +54,64 @@ def run_gaps(params: Mapping[str, Any] | None, out: Path) -> pd.DataFrame:
     return gaps
 
 
+def tuned_configuration(
+    params: Mapping[str, Any], model: str, tuned_path: Path | None
+) -> tuple[nc.ModelEntry, nc.TrainNeeConfig, dict[str, Any]]:
+    """The entry and training configuration ``train_nee@<model>`` uses: params.yaml, with the
+    tune stage's best configuration applied when ``train_nee.use_tuned`` is true and the
+    tuned file says a study found one. The third value describes the choice (for the metrics,
+    the report and the MLflow tags)."""
+    from pernn.tune.overrides import read_tuned
+
+    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    entry = _entry(params, model)
+    info: dict[str, Any] = {"tuned": False, "reason": "no tuned file"}
+    if tuned_path is None or not tuned_path.exists():
+        return entry, train_cfg, info
+    tuned = read_tuned(tuned_path)
+    if tuned.model != model or tuned.case_study != "nee":
+        raise ConfigError(
+            f"{tuned_path}: is for {tuned.case_study}/{tuned.model}, not nee/{model}"
+        )
+    info = tuned.summary()
+    if not train_cfg.use_tuned:
+        info.update(tuned=False, reason="train_nee.use_tuned is false")
+    elif tuned.tuned:
+        entry, train_cfg = nc.configured(params, model, tuned.overrides)
+        log.info("%s: tuned configuration of %s (trial %s)", model, tuned.study, tuned.best_trial)
+    return entry, train_cfg, info
+
+
 def run_train(
     params: Mapping[str, Any] | None,
     model: str,
     seeds: Sequence[int] | None,
     out_dir: Path,
     metrics_path: Path,
+    tuned_path: Path | None = None,
 ) -> dict[str, Any]:
     """Train one model for each seed (stage ``train_nee@<model>``) into
-    ``out_dir/seed_<k>/``; the per-seed summaries go to ``metrics_path``."""
+    ``out_dir/seed_<k>/``; the per-seed summaries go to ``metrics_path``. With ``tuned_path``
+    (the tune stage's output) the tuned configuration may apply (see
+    :func:`tuned_configuration`)."""
     params = params or load_params()
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
-    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    entry, train_cfg, config_info = tuned_configuration(params, model, tuned_path)
     seeds = list(train_cfg.seeds if seeds is None else seeds)
-    entry = _entry(params, model)
     splits = load_splits(data_cfg, ("train", "val"))
     physics = get_section(params, "physics") if "physics" in params else {}
+    extra_tags = {}
+    if config_info["tuned"]:
+        extra_tags = {
+            "tune_study": str(config_info["study"]),
+            "tune_trial": str(config_info["best_trial"]),
+        }
     ctx = TrainContext(
         data_version=data_version(data_cfg),
         git_commit=git_commit(),
         dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"train_nee@{model}"),
+        tuned=bool(config_info["tuned"]),
+        extra_tags=extra_tags,
     )
     tracker = _tracker(params)
     summaries: dict[str, Any] = {}
@@ -103,7 +141,7 @@ def run_train(
                 ctx,
                 log_params,
             )
-    result = {"model": model, "seeds": summaries}
+    result = {"model": model, "config": config_info, "seeds": summaries}
     io.write_json(result, metrics_path)
     return result
 
@@ -130,7 +168,9 @@ def run_evaluate(
     tracker = _tracker(params)
     per_seed: dict[int, dict[str, float]] = {}
     run_ids: dict[int, str | None] = {}
-    trained = io.read_json(train_metrics)["seeds"]
+    train_summary = io.read_json(train_metrics)
+    trained = train_summary["seeds"]
+    tuned = bool(train_summary.get("config", {}).get("tuned", False))
     with io.atomic_dir(out_dir) as tmp:
         for seed in train_cfg.seeds:
             seed_dir = model_dir / f"seed_{seed}"
@@ -154,15 +194,19 @@ def run_evaluate(
         for seed, run_id in run_ids.items():
             if run_id:
                 Run(run_id).log_metrics(per_seed[seed])
-        ctx = TrainContext(data_version=data_version(data_cfg), git_commit=git_commit())
-        tags = {
-            "case_study": "nee",
-            **model_tags(model, entry),
-            "tuned": "false",
-            "git_commit": ctx.git_commit,
-            "data_version": ctx.data_version,
-        }
-        parent = tracker.parent(model, parent_group(model, entry, train_cfg, ctx), tags)
+        parent_ids = {s.get("parent_run_id") for s in trained.values()} - {None}
+        if len(parent_ids) == 1:  # the training stage's parent run (tuned or not)
+            parent = Run(parent_ids.pop())
+        else:
+            ctx = TrainContext(data_version=data_version(data_cfg), git_commit=git_commit())
+            tags = {
+                "case_study": "nee",
+                **model_tags(model, entry),
+                "tuned": str(tuned).lower(),
+                "git_commit": ctx.git_commit,
+                "data_version": ctx.data_version,
+            }
+            parent = tracker.parent(model, parent_group(model, entry, train_cfg, ctx), tags)
         parent.log_metrics({k: v["mean"] for k, v in agg.items()})
         parent.log_metrics({f"{k}_sd": v["sd"] for k, v in agg.items()})
         parent.set_tags({"n_seeds": len(per_seed)})

@@ -1,0 +1,107 @@
+"""The NEE case study behind the tuning interface.
+
+A trial trains one configuration for ``tune_nee.trial_seed`` on the training split, exactly as
+``train_nee`` does (same :func:`pernn.nee.train.train_neural` / ``train_tree``), and returns the
+validation metric at the epoch the last phase restores. The test split is never loaded. The
+pruner gets one report per epoch of the schedule's last phase (the phase that optimises the
+objective; step = epoch in that phase, so trials with different warm-start lengths compare
+like with like). Trees have no epochs and are never pruned.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pernn.config import get_section
+from pernn.nee import config as nc
+from pernn.nee.data import NeeSplit
+from pernn.tune.casestudy import CaseStudy, TrialContext
+
+
+class NeeCaseStudy(CaseStudy):
+    name = "nee"
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        super().__init__(params)
+        self.data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+        self.train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+        self.entries = nc.load_models(params)
+        self._splits: dict[str, NeeSplit] | None = None
+        self._data_version: str | None = None
+
+    def models(self) -> tuple[str, ...]:
+        return tuple(self.entries)
+
+    def family(self, model: str) -> str:
+        entry = self.entries[model]
+        return entry.schedule if isinstance(entry, nc.NeuralEntry) else entry.kind
+
+    def tree(self, model: str) -> dict[str, Any]:
+        return nc.config_tree(self.params, model)
+
+    def check(self, model: str, overrides: Mapping[str, Any]) -> None:
+        entry, train_cfg = nc.configured(self.params, model, overrides)
+        if isinstance(entry, nc.NeuralEntry):
+            train_cfg.train_config(entry.schedule)
+
+    def data_version(self) -> str:
+        if self._data_version is None:
+            from pernn.nee.stages import data_version
+
+            self._data_version = data_version(self.data_cfg)
+        return self._data_version
+
+    def tags(self, model: str) -> dict[str, str]:
+        from pernn.nee.train import model_tags
+
+        return {"case_study": "nee", **model_tags(model, self.entries[model])}
+
+    def splits(self) -> dict[str, NeeSplit]:
+        """Train and validation only (loaded once per worker)."""
+        if self._splits is None:
+            from pernn.nee.data import load_splits
+
+            self._splits = load_splits(self.data_cfg, ("train", "val"))
+        return self._splits
+
+    def objective(self, model: str, overrides: Mapping[str, Any], ctx: TrialContext) -> float:
+        from pernn.nee.train import train_neural, train_tree
+
+        entry, train_cfg = nc.configured(self.params, model, overrides)
+        key = self.config.metric.removeprefix("val/")
+        with tempfile.TemporaryDirectory(prefix="pernn-trial-") as tmp:
+            if isinstance(entry, nc.NeuralEntry):
+                phases = train_cfg.train_config(entry.schedule).phases
+                last = phases[-1].name
+
+                def on_epoch(
+                    phase: str, epoch: int, global_epoch: int, metrics: Mapping[str, float]
+                ) -> None:
+                    if phase == last and self.config.metric in metrics:
+                        ctx.report(epoch, metrics[self.config.metric])
+
+                physics = get_section(self.params, "physics") if "physics" in self.params else {}
+                summary = train_neural(
+                    model,
+                    entry,
+                    self.splits(),
+                    train_cfg,
+                    physics,
+                    ctx.seed,
+                    Path(tmp),
+                    ctx.run,
+                    tracker=None,
+                    callbacks=[on_epoch],
+                )
+            else:
+                summary = train_tree(model, entry, self.splits(), ctx.seed, Path(tmp))
+                ctx.run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
+        if key not in summary["val"]:
+            raise KeyError(
+                f"objective {self.config.metric!r} is not a validation metric of {model}; "
+                f"have {sorted(summary['val'])}"
+            )
+        return float(summary["val"][key])
