@@ -53,6 +53,7 @@ class Table:
     rows: Sequence[tuple[str, Mapping[str, Mapping[str, float]]]]
     not_ranked: set[str] = field(default_factory=set)  # rows never bolded as best (references)
     caption: str = ""
+    config: Mapping[str, str] = field(default_factory=dict)  # row -> e.g. "tuned" / "default"
 
     def _stat(self, stats: Mapping[str, Mapping[str, float]], key: str) -> tuple[float, float]:
         s = stats.get(key)
@@ -69,6 +70,8 @@ class Table:
         records = []
         for name, stats in self.rows:
             rec: dict[str, object] = {"model": name}
+            if self.config:
+                rec["config"] = self.config.get(name, "")
             for c in self.columns:
                 mean, sd = self._stat(stats, c.key)
                 rec[f"{c.key}_mean"], rec[f"{c.key}_sd"] = mean, sd
@@ -80,7 +83,7 @@ class Table:
         return pd.DataFrame.from_records(records)
 
     def markdown(self) -> str:
-        head = ["model"]
+        head = ["model", *(["config"] if self.config else [])]
         for c in self.columns:
             head.append(c.title)
             if c.paper:
@@ -88,7 +91,7 @@ class Table:
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         best = self._best()
         for name, stats in self.rows:
-            cells = [name]
+            cells = [name, *([self.config.get(name, "")] if self.config else [])]
             for c in self.columns:
                 mean, sd = self._stat(stats, c.key)
                 text = fmt_mean_sd(mean, sd)
@@ -115,24 +118,27 @@ class Table:
         return best
 
     def latex(self) -> str:
-        cols = ["model"]
+        cols = ["model", *(["config"] if self.config else [])]
         for c in self.columns:
             cols.append(c.title)
             if c.paper:
-                cols.append(f"{c.title} (paper)")
+                cols += [f"{c.title} (paper)", "Δ"]
+        n_text = 2 if self.config else 1
         lines = [
-            "\\begin{tabular}{l" + "r" * (len(cols) - 1) + "}",
+            "\\begin{tabular}{" + "l" * n_text + "r" * (len(cols) - n_text) + "}",
             "\\toprule",
             " & ".join(_tex(c) for c in cols) + " \\\\",
             "\\midrule",
         ]
         for name, stats in self.rows:
-            cells = [_tex(name)]
+            cells = [_tex(name), *([_tex(self.config.get(name, ""))] if self.config else [])]
             for c in self.columns:
                 mean, sd = self._stat(stats, c.key)
                 cells.append(_tex(fmt_mean_sd(mean, sd)).replace("±", "$\\pm$"))
                 if c.paper:
-                    cells.append(fmt(c.paper.get(name, math.nan)).replace("–", "--"))
+                    paper = c.paper.get(name, math.nan)
+                    diff = fmt(mean - paper) if math.isfinite(paper) else "–"
+                    cells += [fmt(paper).replace("–", "--"), diff.replace("–", "--")]
             lines.append(" & ".join(cells) + " \\\\")
         lines += ["\\bottomrule", "\\end{tabular}"]
         return "\n".join(lines) + "\n"

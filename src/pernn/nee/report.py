@@ -64,23 +64,42 @@ class Inputs:
     parameters: dict[str, int]
     gap_labels: list[str]
     seeds: list[int]
+    configs: dict[str, dict[str, Any]] = field(default_factory=dict)  # model -> train "config"
+
+    def config_label(self, model: str) -> str:
+        """``tuned`` when the model was trained at its tuned configuration, else ``default``."""
+        return "tuned" if self.configs.get(model, {}).get("tuned") else "default"
 
 
 def load_inputs(models: Sequence[str], metrics_root: Path, gaps_path: Path) -> Inputs:
     """Read ``metrics_root/eval/<model>.json``, ``metrics_root/train/<model>.json`` and
     ``metrics_root/reference.json`` (the training and evaluation stages' outputs)."""
-    summaries, parameters, seeds = {}, {}, set()
+    summaries, parameters, seeds, configs = {}, {}, set(), {}
     for m in models:
         ev = io.read_json(metrics_root / "eval" / f"{m}.json")
         summaries[m] = ev["summary"]
         seeds |= {int(s) for s in ev["seeds"]}
-        train = io.read_json(metrics_root / "train" / f"{m}.json")["seeds"]
+        trained = io.read_json(metrics_root / "train" / f"{m}.json")
+        train = trained["seeds"]
         first = str(min(int(s) for s in train))
         parameters[m] = int(train[first]["parameters"]["total"])
+        configs[m] = dict(trained.get("config") or {"tuned": False})
     gaps = io.read_parquet(gaps_path)
     labels = list(dict.fromkeys(gaps.sort_values("length_days")["label"]))
     reference = io.read_json(metrics_root / "reference.json")
-    return Inputs(summaries, reference, parameters, labels, sorted(seeds))
+    return Inputs(summaries, reference, parameters, labels, sorted(seeds), configs)
+
+
+def config_labels(inp: Inputs, cfg: ReportNeeConfig) -> dict[str, str]:
+    """Display row name -> ``tuned`` / ``default`` (``–`` for references), for every row
+    a table may have (fill modes included)."""
+    out = {}
+    for m in inp.summaries:
+        for key in (m, *(f"{m}:{mode}" for mode in FILL_MODES)):
+            out[name(key, cfg)] = inp.config_label(m)
+    for r in ("persistence", *inp.reference):
+        out[name(r, cfg)] = "–"
+    return out
 
 
 def _single(values: Mapping[str, float]) -> dict[str, dict[str, float]]:
@@ -106,7 +125,7 @@ def table3(inp: Inputs, cfg: ReportNeeConfig, authors_metrics: bool = True) -> T
         rows.append((m, stats))
     if "persistence" in inp.reference:
         rows.append(("persistence", _single(inp.reference["persistence"])))
-    table = Table(cols, rows)
+    table = Table(cols, rows, config=config_labels(inp, cfg))
     table.rows = [(name(n, cfg), s) for n, s in rows]
     for c in cols:  # paper values keyed by display name
         c.paper = {name(k, cfg): v for k, v in c.paper.items()}
@@ -126,7 +145,7 @@ def table3_intermediates(inp: Inputs, cfg: ReportNeeConfig) -> Table:
     rows = [(name(m, cfg), s) for m, s in inp.summaries.items() if "test/e0_mae" in s]
     for c in cols:
         c.paper = {name(k, cfg): v for k, v in c.paper.items()}
-    return Table(cols, rows)
+    return Table(cols, rows, config=config_labels(inp, cfg))
 
 
 FILL_MODES = ("reco", "reco_cal")
@@ -162,7 +181,54 @@ def gap_table(inp: Inputs, cfg: ReportNeeConfig, metric: str = "mae") -> Table:
                 rows.append((name(f"{m}:{mode}", cfg), sub))
     for ref_name, values in inp.reference.items():
         rows.append((name(ref_name, cfg), _single(values)))
-    return Table(cols, rows, not_ranked={name("partition_reco", cfg)})
+    return Table(
+        cols, rows, not_ranked={name("partition_reco", cfg)}, config=config_labels(inp, cfg)
+    )
+
+
+def configuration_frame(inp: Inputs, cfg: ReportNeeConfig) -> pd.DataFrame:
+    """Per model: the configuration trained (tuned or default) and its study (trials, the
+    validation objective of the default configuration and of the best trial, at the trial
+    seed), and the tuned parameters."""
+    rows = []
+    for m in inp.summaries:
+        c = inp.configs.get(m, {})
+        params = c.get("params") or {}
+        rows.append(
+            {
+                "model": name(m, cfg),
+                "config": inp.config_label(m),
+                "study": c.get("study") or "–",
+                "trials (complete/pruned/failed)": (
+                    f"{c.get('n_complete', 0)}/{c.get('n_pruned', 0)}/{c.get('n_failed', 0)}"
+                    if c.get("study")
+                    else "–"
+                ),
+                "val default": c.get("default_value"),
+                "val best": c.get("best_value"),
+                "best trial": None if c.get("best_trial") is None else str(c["best_trial"]),
+                "tuned parameters": ", ".join(f"{k}={_short(v)}" for k, v in params.items())
+                if c.get("tuned")
+                else (c.get("reason") or ""),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _short(v: Any) -> str:
+    return fmt(v) if isinstance(v, float) else str(v)
+
+
+def configuration_table(frame: pd.DataFrame) -> str:
+    head = list(frame.columns)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rec in frame.to_dict("records"):
+        cells = [
+            fmt(v) if isinstance(v, float) else ("–" if v is None else str(v))
+            for v in rec.values()
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def parameter_table(inp: Inputs, cfg: ReportNeeConfig) -> str:
@@ -229,6 +295,9 @@ def _trace_figure(
             ax.plot(part["timestamp"], part["observed"], ".", color="k", ms=3, label="observed")
         trace[name(key, cfg)] = part["predicted"].to_numpy()
         ax.plot(part["timestamp"], part["predicted"], ".", ms=2, label=name(key, cfg))
+    if trace is not None:  # a numeric x for `dvc plots` (hours since the first scored point)
+        t = pd.to_datetime(trace["timestamp"])
+        trace.insert(1, "hours", (t - t.min()).dt.total_seconds() / 3600.0)
     ax.set_title(f"Gap-filling, {label} gap {gap_id} (night half-hours, no NEE seen inside)")
     ax.set_ylabel("NEE (µmol m-2 s-1)")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), markerscale=3)
@@ -344,13 +413,18 @@ def write_report(
     t3i.write(tables_dir / "table3_intermediates")
     gt.write(tables_dir / "gaps_mae")
     gr.write(tables_dir / "gaps_r2")
+    configs = configuration_frame(inp, cfg)
+    io.write_csv(configs, tables_dir / "configurations.csv", index=False)
+    n_tuned = sum(inp.config_label(m) == "tuned" for m in inp.summaries)
     rel = {k: p.relative_to(out_md.parent) for k, p in figs.items()}
     n = len(inp.seeds)
     parts = [
         "# Night-time NEE: physics-encoded networks vs ablations and baselines\n",
         f"Site {context.get('site')}, test period {context.get('test_period')}, "
         f"{n} seeds per model (mean ± sd over seeds), data version {context.get('data_version')}, "
-        f"commit {context.get('git_commit')}. Generated by `dvc repro report_nee`.\n",
+        f"commit {context.get('git_commit')}. Generated by `dvc repro report_nee`. "
+        f"Configurations: {n_tuned} of {len(inp.summaries)} models at their tuned configuration "
+        "(column `config`; see Configurations below).\n",
         "## Table 3: one-step prediction of NEE_t+1 on the test split\n",
         "Same metric definitions as the paper (MMD with γ = 1 on raw values, KL over the "
         "observations' range with out-of-range predictions dropped); Δ = ours − paper. "
@@ -375,6 +449,14 @@ def write_report(
         gt.markdown(),
         "\nR²:\n",
         gr.markdown(),
+        "\n## Configurations\n",
+        "`tuned`: trained over the seeds at the best configuration of its own Optuna study "
+        "(validation split only, `docs/tuning.md`); `default`: the configuration in params.yaml "
+        "(no study ran: `tune_nee.n_trials: 0` in the quick profile, or "
+        "`train_nee.use_tuned: false`). `val default` / `val best` are the study's validation "
+        "objective (`tune_nee.metric`, one trial seed) for the params.yaml configuration "
+        "(trial 0) and for the best trial.\n",
+        configuration_table(configs),
         "\n## Parameters\n",
         parameter_table(inp, cfg),
         "\n## Findings (computed from the tables above)\n",
