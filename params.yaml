@@ -12,10 +12,9 @@ profile: quick
 profiles:
   quick:
     train_nee.seeds: [0, 1, 2]
-    tune_nee.n_trials: 0          # no tuning: the tune stages write `tuned: false` (a no-op)
   paper:
     train_nee.seeds: [0, 1, 2, 3, 4]
-    tune_nee.n_trials: 50
+    tune_nee.n_trials: 50         # quick keeps the base 0: no tuning
 
 # --- TORCS (real simulator, Debian torcs 1.3.7 + our bridge robot; docs/torcs.md) -------------
 torcs:
@@ -323,8 +322,9 @@ tune:                             # how studies run; not a DVC dependency (resul
   poll_s: 1.0
 
 tune_nee:                         # what the tune_nee@<model> stages search
-  n_trials: 50                    # finished (complete + pruned) trials per model; base value: the
-                                  # active profile sets it (quick: 0 = no tuning, paper: 50)
+  n_trials: 0                     # finished (complete + pruned) trials per model; 0 = no tuning
+                                  # (quick); the paper profile sets 50. Tuning on in the quick
+                                  # profile: dvc exp run -S tune_nee.n_trials=20
   metric: val/nee_next_mae        # the objective, on the validation split only
   direction: minimize
   seed: 0                         # sampler seed (each worker and each resume draws a derived one)

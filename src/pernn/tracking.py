@@ -4,7 +4,9 @@ Nothing in the pipeline reads MLflow back; DVC outputs are the source of truth a
 where people compare runs. Layout: one experiment per case study (``nee``, ``steering``), one
 *parent* run per model variant and configuration, one *nested* run per seed. Tags carry what a
 user filters by: ``case_study``, ``model``, ablation flags (``physics``, ``physics_mode``,
-``residual``, ``layer``), ``seed``, ``tuned``, ``git_commit``, ``data_version``, ``dvc_stage``.
+``residual``, ``layer``), ``seed``, ``tuned`` (with ``tune_study``, ``tune_trial``),
+``git_commit``, ``data_version``, ``dvc_stage``. Tuning trials: :mod:`pernn.tune.runs`;
+the whole layout: docs/tracking.md.
 
 Set ``tracking.enabled: false`` in params.yaml (or ``PERNN_TRACKING=0``) to switch it off; the
 tracking URI defaults to ``sqlite:///mlflow.db`` at the repository root (``$MLFLOW_TRACKING_URI``
