@@ -248,3 +248,52 @@ def test_two_workers_tune_a_nee_model_on_postgresql(
     assert trial_numbers == [t.number for t in study.trials]
     tuned = yaml.safe_load((out / "pernn.yaml").read_text())
     assert tuned["tuned"] and tuned["study"] == study.study_name
+
+
+def test_stopping_the_coordinator_fails_running_trials_and_writes_nothing(tmp_path, monkeypatch):
+    """`dvc repro` killed (SIGTERM to the stage) in the middle of a study."""
+    optuna_url, mlflow_url = f"sqlite:///{tmp_path / 'o.db'}", f"sqlite:///{tmp_path / 'm.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", mlflow_url)
+    params = toy_params(n_trials=6, epoch_s=0.3, epochs=4)
+    env = _env(params, tmp_path, mlflow_url)
+    case = load_case_study("toy", params)
+    name, out = case.study_name("quadratic"), tmp_path / "tuned"
+    args = [
+        "--case-study",
+        "toy",
+        "--workers",
+        "2",
+        "--storage",
+        optuna_url,
+        "--out-dir",
+        str(out),
+    ]
+    coordinator = _pernn_tune(args, env, tmp_path)
+    try:
+        end = time.monotonic() + 90
+        while time.monotonic() < end:
+            time.sleep(0.1)
+            try:
+                study = optuna.load_study(study_name=name, storage=optuna_url)
+            except KeyError:
+                continue
+            states = [t.state.name for t in study.get_trials(deepcopy=False)]
+            if "COMPLETE" in states and states.count("RUNNING") == 2:
+                break
+        else:
+            pytest.fail("the study did not get going")
+        os.kill(coordinator.pid, signal.SIGTERM)
+        assert _finish(coordinator, 60) != 0
+    finally:
+        if coordinator.poll() is None:
+            os.killpg(coordinator.pid, signal.SIGKILL)
+            coordinator.wait()
+    assert _workers_of(coordinator.pid) == []
+    assert not (out / "quadratic.yaml").exists()  # nothing half-done
+    study = optuna.load_study(study_name=name, storage=optuna_url)
+    assert "RUNNING" not in {t.state.name for t in study.trials}
+    assert_consistent(study, mlflow_url)
+    tune(case, "quadratic", out / "quadratic.yaml", storage=optuna_url)  # the rerun finishes it
+    again = optuna.load_study(study_name=name, storage=optuna_url)
+    assert sum(t.state.name == "COMPLETE" for t in again.trials) == 6
+    assert (out / "quadratic.yaml").exists()

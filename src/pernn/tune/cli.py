@@ -19,7 +19,10 @@ from pernn.stage import stage
 if TYPE_CHECKING:
     from pernn.tune.casestudy import CaseStudy
 
-app = typer.Typer(help="Optuna studies per model (docs/tuning.md); `pernn tune --help`.")
+app = typer.Typer(
+    help="Run or resume one Optuna study per model (without a command), or inspect / repair "
+    "studies (docs/tuning.md)."
+)
 
 Models = Annotated[
     list[str] | None, typer.Option("--model", help="model(s) to tune; default: all")
