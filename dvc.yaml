@@ -187,6 +187,226 @@ stages:
       - reports/collect_torcs.json:
           cache: false
 
+  # --- TORCS steering case study (docs/steering.md): data, models x seeds, live tests, report --
+  ingest_torcs:
+    cmd: >-
+      ${python} pipelines/ingest_torcs.py data/interim/torcs/ingested.parquet
+      metrics/steering/data/ingest.json
+    deps:
+      - pipelines/ingest_torcs.py
+      - src/pernn/steering/ingest.py
+      - src/pernn/steering/columns.py
+      - src/pernn/torcs/scr.py
+      - data/raw/torcs
+    params:
+      - ingest_torcs
+    outs:
+      - data/interim/torcs/ingested.parquet
+    metrics:
+      - metrics/steering/data/ingest.json:
+          cache: false
+
+  validate_torcs:
+    cmd: >-
+      ${python} pipelines/validate_torcs.py data/interim/torcs/ingested.parquet
+      metrics/steering/data/validation.json metrics/steering/data/validation.md
+    deps:
+      - pipelines/validate_torcs.py
+      - src/pernn/steering/validate.py
+      - src/pernn/flux/validate.py
+      - data/interim/torcs/ingested.parquet
+    params:
+      - validate_torcs
+    metrics:
+      - metrics/steering/data/validation.json:
+          cache: false
+    outs:
+      - metrics/steering/data/validation.md:
+          cache: false
+
+  clean_torcs:
+    cmd: >-
+      ${python} pipelines/clean_torcs.py data/interim/torcs/ingested.parquet
+      data/interim/torcs/clean.parquet metrics/steering/data/clean.json
+    deps:
+      - pipelines/clean_torcs.py
+      - src/pernn/steering/clean.py
+      - data/interim/torcs/ingested.parquet
+      - metrics/steering/data/validation.json   # runs after (and only if) validation passed
+    params:
+      - clean_torcs
+    outs:
+      - data/interim/torcs/clean.parquet
+    metrics:
+      - metrics/steering/data/clean.json:
+          cache: false
+
+  split_steering:                 # splits by track, labels, masks, scenario categories
+    cmd: >-
+      ${python} pipelines/split_steering.py data/interim/torcs/clean.parquet
+      data/processed/steering metrics/steering/data/split.json
+    deps:
+      - pipelines/split_steering.py
+      - src/pernn/steering/features.py
+      - src/pernn/steering/metrics.py
+      - src/pernn/steering/columns.py
+      - data/interim/torcs/clean.parquet
+    params:
+      - split_steering
+      - steering_metrics
+      - torcs.sensors
+    outs:
+      - data/processed/steering/train.parquet
+      - data/processed/steering/val.parquet
+      - data/processed/steering/test.parquet
+    metrics:
+      - metrics/steering/data/split.json:
+          cache: false
+
+  train_steering:                 # one stage per model; its seeds train inside it
+    foreach: ${train_steering.models}
+    do:
+      cmd: >-
+        ${python} pipelines/train_steering.py --model ${item} --data data/processed/steering
+        --split metrics/steering/data/split.json --out models/steering/${item}
+        --metrics metrics/steering/train/${item}.json --curves metrics/steering/curves/${item}
+      deps:
+        - pipelines/train_steering.py
+        - src/pernn/steering/train.py
+        - src/pernn/steering/data.py
+        - src/pernn/steering/policy.py
+        - src/pernn/steering/config.py
+        - src/pernn/steering/car.py
+        - src/pernn/nn
+        - src/pernn/train
+        - data/processed/steering/train.parquet
+        - data/processed/steering/val.parquet
+        - metrics/steering/data/split.json
+      params:
+        - steering_models
+        - steering_physics
+        - split_steering.features
+        - torcs.car
+        - profile
+        - profiles
+        - train_steering.seeds
+        - train_steering.phase2_data
+        - train_steering.stride
+        - train_steering.max_epochs
+        - train_steering.batch_size
+        - train_steering.lr
+        - train_steering.weight_decay
+        - train_steering.loss_scale
+        - train_steering.scheduler
+        - train_steering.grad_clip
+        - train_steering.threads
+        - train_steering.zero_init_residual
+        - train_steering.schedules
+      outs:
+        - models/steering/${item}
+      metrics:
+        - metrics/steering/train/${item}.json:
+            cache: false
+      plots:
+        - metrics/steering/curves/${item}:
+            cache: false
+            x: global_epoch
+            y: val/steer_mae
+
+  evaluate_steering:              # test MAE + live driving of every seed in real TORCS
+    foreach: ${train_steering.models}
+    do:
+      cmd: >-
+        ${python} pipelines/evaluate_steering.py --model ${item}
+        --split metrics/steering/data/split.json --models models/steering/${item}
+        --data data/processed/steering --train-metrics metrics/steering/train/${item}.json
+        --out results/steering/${item} --metrics metrics/steering/eval/${item}.json
+      deps:
+        - pipelines/evaluate_steering.py
+        - src/pernn/steering/live.py
+        - src/pernn/steering/evaluate.py
+        - src/pernn/steering/control.py
+        - src/pernn/steering/policy.py
+        - src/pernn/steering/metrics.py
+        - src/pernn/torcs/episode.py
+        - src/pernn/torcs/bridge.py
+        - torcs/robot
+        - models/steering/${item}
+        - metrics/steering/train/${item}.json
+        - data/processed/steering/test.parquet
+        - metrics/steering/data/split.json
+      params:
+        - evaluate_steering
+        - steering_metrics
+        - steering_physics
+        - torcs.car
+        - torcs.sensors
+        - torcs.termination
+        - torcs.expert
+        - torcs.grid
+      outs:
+        - results/steering/${item}
+      metrics:
+        - metrics/steering/eval/${item}.json:
+            cache: false
+
+  evaluate_steering_expert:       # the expert's steering through the same harness
+    cmd: >-
+      ${python} pipelines/evaluate_steering.py --model expert
+      --split metrics/steering/data/split.json --out results/steering/expert
+      --metrics metrics/steering/eval/expert.json
+    deps:
+      - pipelines/evaluate_steering.py
+      - src/pernn/steering/live.py
+      - src/pernn/steering/evaluate.py
+      - src/pernn/steering/control.py
+      - src/pernn/steering/metrics.py
+      - src/pernn/torcs/episode.py
+      - src/pernn/torcs/bridge.py
+      - torcs/robot
+      - metrics/steering/data/split.json
+    params:
+      - evaluate_steering
+      - steering_metrics
+      - steering_physics
+      - torcs.car
+      - torcs.sensors
+      - torcs.termination
+      - torcs.expert
+      - torcs.grid
+    outs:
+      - results/steering/expert
+    metrics:
+      - metrics/steering/eval/expert.json:
+          cache: false
+
+  report_steering:
+    cmd: >-
+      ${python} pipelines/report_steering.py --metrics metrics/steering --results results/steering
+      --models models/steering --split metrics/steering/data/split.json --out reports/steering.md
+      --figures reports/steering --summary reports/steering_summary.json
+    deps:
+      - pipelines/report_steering.py
+      - src/pernn/steering/report.py
+      - src/pernn/steering/paper.py
+      - src/pernn/report.py
+      - metrics/steering/train
+      - metrics/steering/eval
+      - results/steering
+      - models/steering
+      - metrics/steering/data/split.json
+    params:
+      - report_steering
+      - train_steering.models
+    outs:
+      - reports/steering.md:
+          cache: false
+      - reports/steering:
+          cache: false
+    metrics:
+      - reports/steering_summary.json:
+          cache: false
+
   # --- NEE case study (docs/nee.md): gaps, models x seeds, evaluation, report -------------------
   gaps_nee:
     cmd: ${python} pipelines/gaps_nee.py data/processed/nee/gaps.parquet

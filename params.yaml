@@ -12,9 +12,19 @@ profile: quick
 profiles:
   quick:
     train_nee.seeds: [0, 1, 2]
+    train_steering.seeds: [0, 1, 2]
+    train_steering.stride: 10     # every 10th tick (5 Hz) of the training episodes
+    train_steering.max_epochs: 15
+    evaluate_steering.max_distance_m: 3000
+    evaluate_steering.test_stride: 5
   paper:
     train_nee.seeds: [0, 1, 2, 3, 4]
     tune_nee.n_trials: 50         # quick keeps the base 0: no tuning
+    train_steering.seeds: [0, 1, 2, 3, 4]
+    train_steering.stride: 2
+    train_steering.max_epochs: null
+    evaluate_steering.max_distance_m: 6000
+    evaluate_steering.test_stride: 1
 
 # --- TORCS (real simulator, Debian torcs 1.3.7 + our bridge robot; docs/torcs.md) -------------
 torcs:
@@ -443,3 +453,191 @@ collect_torcs:                    # expert demonstrations (stage collect_torcs, 
       opponent_indices: [4, 5, 6] # car2..4-trb1: close to our car1-trb1's pace (7..9 collide more)
       clean_episodes: 5
       steer_noise_std: 0.0
+
+# === TORCS steering case study (docs/steering.md) =================================================
+# raw logs -> ingest -> validate -> clean -> split (features, labels, tracks) -> train -> live
+# evaluation in real TORCS -> report. Seeds and budgets are set by the active profile (profiles:).
+ingest_torcs:
+  sources:                        # <scenario>/<track>/episode-<k>.<csv|parquet> under each path
+    - {path: data/raw/torcs, format: scr_csv}   # collect_torcs: authors' 79-column CSV + manifest
+  workers: 2                      # files read in parallel
+
+validate_torcs:                   # Great Expectations on the canonical table (docs/steering.md)
+  scenarios: [D1, D2]             # scenario ids the table may contain
+  tick_s: [0.015, 0.03]           # warning: row-to-row steps outside one robot tick (20 or 22 ms)
+  min_regular_fraction: 0.99
+  range_critical_fraction: 0.001  # speeds, rpm, damage: more than this out of range is critical
+  max_speed_kmh: 400
+  max_rpm: 20000                  # SCR rpm = engine rad/s x 10
+  n_examples: 5
+
+clean_torcs:
+  start_transient_s: 1.0          # drop race time < 1 s: the held grid (t < 0) and the launch
+  offtrack_trackpos: 1.0          # |trackPos| > 1 or any finder at -1: off the main track
+  min_speed_kmh: 5.0              # stuck or reversing (also reverse gear, |angle| > 90 deg)
+  max_abs_angle_rad: 1.5707963
+  damage_points: 100              # drop the rest of an episode once its damage exceeds this
+
+split_steering:
+  # model inputs: sensor groups (opponents = 36 sectors, track = 19 finders, wheelSpinVel = 4)
+  # or columns; the default is the authors' 65 inputs in their order
+  features: [opponents, track, trackPos, angle, rpm, speedX, speedY, speedZ, wheelSpinVel]
+  test_categories: [dirt]         # every dirt track is a test track ...
+  test_tracks: [alpine-2, wheel-2, ruudskogen]   # ... and these road tracks (the authors' tests)
+  val_tracks: [corkscrew, g-track-3]             # early stopping and model selection
+  train_sets:                     # drawn from the remaining 25 tracks (the data-size study)
+    small: [g-track-2, aalborg, wheel-1, g-track-1, spring, street-1]   # the authors' 6
+    medium: [g-track-2, aalborg, wheel-1, g-track-1, spring, street-1, e-speedway, eroad,
+             g-speedway, ole-road-1, d-speedway, michigan, a-speedway, c-speedway]   # 14
+    large: all                    # all 25 remaining tracks
+  label_tie_m: 1.0e-6             # finders this close to the longest one tie (-> closest to 0 deg)
+  # the paper's scenario categories; R_k / O_k are its 1-based sensor numbers: R_k = track_k
+  # (finder k at torcs.sensors.track_angles_deg[k-1]), O_k = opponents_k (sector k covers
+  # [-190+10k, -180+10k) deg); B mirrors A by swapping R8/R10 and O8/O10
+  categories:
+    A: R10 > R8 + 20 and O10 > O8 + 20
+    B: R8 > R10 + 20 and O8 > O10 + 20
+    C: R8 < 40 and R10 < 40 and O8 < 40 and O10 < 40 and O9 < 70
+
+steering_physics:
+  pure_pursuit:                   # delta = atan(2 L sin(theta) / l), as a normalised command
+    kind: pure_pursuit
+    wheelbase_m: auto             # auto: from the car definition of torcs.car (2.64 m for car1-trb1)
+    steer_lock_rad: auto          # auto: the car's steer lock (21 deg = 0.366519 rad)
+    sign: -1.0                    # finders are + clockwise (right); a + command steers left
+    saturation: clip              # clip | tanh | none (the command is clipped to [-1, 1])
+    min_lookahead_m: 1.0
+
+# Every model is an entry; ablations are variants (base: + dotted set:), never code. Layer lists
+# are the saved models' (65 inputs): FCNN-small 6,977, medium 60,801, large 767,617 parameters;
+# PENN 2,794; PERNN 2,794 + an independent residual block on the inputs 2,817 = 5,611.
+steering_models:
+  fcnn_small:
+    kind: neural
+    train_set: small
+    schedule: fcnn
+    description: FCNN [64, 32, 16, 8, 1] on 6 tracks
+    net:
+      encoder: {hidden: [64, 32, 16, 8], layer: plain, norm: false, activation: relu, init: he}
+      physics: null
+      direct: {outputs: [steer], block: {hidden: [], layer: plain, norm: false, init: he}}
+  fcnn_medium:
+    base: fcnn_small
+    set:
+      train_set: medium
+      description: FCNN [256, 128, 64, 32, 16, 8, 1] on 14 tracks
+      net.encoder.hidden: [256, 128, 64, 32, 16, 8]
+  fcnn_large:
+    base: fcnn_small
+    set:
+      train_set: large
+      description: FCNN [1024, 512, 256, 128, 64, 32, 16, 8, 1] on 25 tracks
+      net.encoder.hidden: [1024, 512, 256, 128, 64, 32, 16, 8]
+  pinn:
+    base: fcnn_small
+    set:
+      schedule: pinn
+      description: FCNN-small + a pure-pursuit loss term on empty-road rows (per-row mask)
+  penn:
+    kind: neural
+    train_set: small
+    schedule: physics_encoded
+    description: learning block [32, 16, 8, 2] -> (theta, l) -> pure pursuit, on 6 tracks
+    net:
+      encoder: {hidden: [32, 16, 8], layer: plain, norm: false, activation: relu, init: he}
+      heads:
+        theta: {outputs: [theta], block: {hidden: [], layer: plain, norm: false, init: he}, transform: affine}
+        lookahead: {outputs: [lookahead], block: {hidden: [], layer: plain, norm: false, init: he}, transform: softplus}
+      physics: pure_pursuit
+      physics_mode: forward
+  pernn:
+    base: penn
+    set:
+      description: PENN + an independent residual block on the inputs [32, 16, 8, 4, 1]
+      net.residual:
+        block: {hidden: [32, 16, 8, 4], layer: plain, norm: false, activation: relu, init: he}
+        source: input
+
+train_steering:
+  models: [fcnn_small, fcnn_medium, fcnn_large, pinn, penn, pernn]
+  seeds: [0, 1, 2, 3, 4]          # base value; the active profile sets it (profiles:)
+  phase2_data: d1+d2              # steering-loss rows: d2 (the paper's text) or d1+d2 (the
+                                  # authors' code; D1's noisy episodes are the recovery data)
+  stride: 2                       # every 2nd tick (25 Hz) of each episode; the profile sets it
+  max_epochs: null                # caps every phase (the quick profile)
+  batch_size: 512                 # as the authors
+  lr: 0.001
+  weight_decay: 0.0
+  loss_scale: standard            # each term divided by its target's training sd
+  scheduler: {factor: 0.5, patience: 3, min_lr: 1.0e-5}   # ReduceLROnPlateau on the monitor
+  grad_clip: null
+  threads: 2
+  export_numpy: true              # policy.npz: the numpy twin the live evaluation drives with
+  zero_init_residual: true        # PERNN's residual output layer starts at 0 (= PENN at Phase II)
+  schedules:
+    physics_encoded:              # PENN, PERNN
+      - name: perception          # Phase I: learning block on D1, MAE on the heuristic labels
+        epochs: 60
+        trainable: [encoder, heads]
+        losses:
+          theta: {kind: mae, mask: is_d1}
+          lookahead: {kind: mae, mask: is_d1}
+        early_stopping: {monitor: val/loss, patience: 5, min_delta: 1.0e-4}
+      - name: end_to_end          # Phase II: the whole model, MSE on the steering command
+        epochs: 100
+        trainable: [all]
+        losses:
+          steer: {kind: mse, mask: phase2_rows}
+        early_stopping: {monitor: val/steer_mae, patience: 8}
+        loss_threshold: 0.01      # stop once the train loss (MSE / sd^2) is below this
+    pinn:
+      - name: fit
+        epochs: 100
+        trainable: [all]
+        losses:
+          steer: {kind: mse, mask: phase2_rows}
+          physics: {weight: 0.1, pred: steer, target: steer_pp, kind: mse, mask: empty_road}
+        early_stopping: {monitor: val/steer_mae, patience: 8}
+        loss_threshold: 0.01
+    fcnn:
+      - name: fit
+        epochs: 100
+        trainable: [all]
+        losses:
+          steer: {kind: mse, mask: phase2_rows}
+        early_stopping: {monitor: val/steer_mae, patience: 8}
+        loss_threshold: 0.01
+
+steering_metrics:                 # definitions shared by split, evaluation and report
+  tick_s: 0.02                    # nominal robot tick (TORCS alternates 20 and 22 ms)
+  jerk_dt: measured               # measured: the episode's mean tick; nominal: tick_s
+  offtrack_trackpos: 1.0          # "left the track": |trackPos| > 1
+  entropy_step_ticks: 7           # steering entropy every 7 ticks (~0.15 s, Nakayama et al. 1999)
+  entropy_alpha_quantile: 0.9     # alpha: 90th percentile of the expert's prediction error
+
+evaluate_steering:                # live driving in real TORCS on every test track
+  scenarios:
+    empty: {opponents: [0, 0]}
+    traffic: {opponents: [2, 3], opponent_module: berniw, opponent_indices: [4, 5, 6]}
+  max_distance_m: 6000            # an episode ends here at the latest (the profile sets it) ...
+  max_time_s: 600                 # ... or after this much race time
+  traffic_seed: 0                 # every driver meets the same traffic on a track
+  workers: 2                      # simulators in parallel (one per core)
+  backend: numpy                  # numpy (exported twin) or torch (inference mode) per tick
+  test_stride: 1                  # every k-th held-out test row for the offline MAE
+  keep_traces: true               # per-tick steering of every live episode (results/steering)
+  controller:                     # ONE speed controller and gear logic for every driver
+    min_kmh: 40
+    max_kmh: 130
+    kmh_per_m: 1.0                # target speed = 1 km/h per metre of road visible ahead
+    front_finders_deg: [-10, 0, 10]
+    kp: 0.1
+    ki: 0.02
+    integral_limit: 50
+    upshift_kmh: [50, 80, 110, 140, 170]
+    downshift_margin_kmh: 10
+
+report_steering:
+  intermediate_models: [penn, pernn]   # predicted theta / l by scenario category
+  trace_track: dirt-3                  # steering traces drawn in the report
+  trace_seed: 0

@@ -6,6 +6,7 @@ import typer
 
 from pernn.flux.cli import app as flux_app
 from pernn.nee.cli import app as nee_app
+from pernn.steering.cli import app as steering_app
 from pernn.torcs.cli import app as torcs_app
 from pernn.tune.cli import app as tune_app
 from pernn.ui import ui
@@ -33,6 +34,7 @@ def version() -> None:
 app.add_typer(nee_app, name="nee")
 app.add_typer(flux_app, name="flux")
 app.add_typer(torcs_app, name="torcs")
+app.add_typer(steering_app, name="steering")
 app.add_typer(tune_app, name="tune")
 app.command()(ui)
 

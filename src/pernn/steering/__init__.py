@@ -1,0 +1,1 @@
+"""TORCS steering case study: raw logs -> canonical table -> models -> live driving -> report."""

@@ -1,0 +1,719 @@
+"""``reports/steering.md``: our Table 2 beside the paper's, the per-track breakdown, figures
+and findings computed from the numbers (nothing hand-typed but the paper's published values,
+:mod:`pernn.steering.paper`)."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import itertools
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from pernn import io
+from pernn.report import Column, Table, fmt
+from pernn.steering import metrics as dm
+from pernn.steering import paper
+from pernn.steering.config import ReportSteeringConfig
+
+log = logging.getLogger(__name__)
+
+EXPERT = "expert"
+DISPLAY = {
+    "fcnn_small": "FCNN-small",
+    "fcnn_medium": "FCNN-medium",
+    "fcnn_large": "FCNN-large",
+    "pinn": "PINN",
+    "pernn": "PERNN",
+    "penn": "PENN",
+    EXPERT: "Expert (berniw 3)†",
+}
+SCENARIOS = ("empty", "traffic")
+ABOUT_AS_FAR = 0.9  # "about as far": at least this fraction of the other model's mean distance
+
+
+def name(key: str, cfg: ReportSteeringConfig) -> str:
+    return cfg.display.get(key, DISPLAY.get(key, key))
+
+
+@dataclass
+class Inputs:
+    models: list[str]
+    summaries: dict[str, dict[str, dict[str, float]]]  # model -> metric -> {mean, sd, n}
+    per_seed: dict[str, dict[str, dict[str, float]]]  # model -> seed -> metric -> value
+    parameters: dict[str, int]
+    n_tracks: dict[str, int]
+    episodes: pd.DataFrame  # every live episode of every driver
+    split: dict[str, Any]
+    car: dict[str, Any]
+    live_speed: dict[str, dict[str, float]]
+    test_mae_per_track: dict[str, dict[str, dict[str, float]]]
+
+
+def load_inputs(
+    models: Sequence[str], metrics_root: Path, results_root: Path, split_report: Path
+) -> Inputs:
+    summaries, per_seed, params, n_tracks, speed, per_track = {}, {}, {}, {}, {}, {}
+    car: dict[str, Any] = {}
+    frames = []
+    for m in [*models, EXPERT]:
+        ev = io.read_json(metrics_root / "eval" / f"{m}.json")
+        summaries[m] = ev["summary"]
+        per_seed[m] = ev["seeds"]
+        speed[m] = ev.get("live_speed", {})
+        per_track[m] = ev.get("test_mae_per_track", {})
+        frames.append(pd.read_csv(results_root / m / "episodes.csv"))
+        if m != EXPERT:
+            tr = io.read_json(metrics_root / "train" / f"{m}.json")
+            first = str(min(int(s) for s in tr["seeds"]))
+            params[m] = int(tr["seeds"][first]["parameters"]["total"])
+            n_tracks[m] = int(tr["n_tracks"])
+            car = tr.get("car", car)
+    return Inputs(
+        list(models),
+        summaries,
+        per_seed,
+        params,
+        n_tracks,
+        pd.concat(frames, ignore_index=True),
+        io.read_json(split_report),
+        car,
+        speed,
+        per_track,
+    )
+
+
+def _stat(inp: Inputs, model: str, key: str) -> tuple[float, float]:
+    s = inp.summaries.get(model, {}).get(key)
+    if not s:
+        return math.nan, math.nan
+    mean, sd = s.get("mean"), s.get("sd")
+    return (
+        float(mean) if mean is not None else math.nan,
+        float(sd) if sd is not None else math.nan,
+    )
+
+
+def _km(stats: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, float]]:
+    """Distances in km (readable with the shared 3-digit formatter)."""
+    out = {k: dict(v) for k, v in stats.items()}
+    for k, v in list(out.items()):
+        if k.endswith("distance_m"):
+            out[k.replace("distance_m", "distance_km")] = {
+                "mean": (v.get("mean") or math.nan) / 1000.0,
+                "sd": (v.get("sd") or math.nan) / 1000.0,
+            }
+    return out
+
+
+def authors_jerk_by_seed(episodes_traces: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """The authors' signed jerk per driver: per seed over its empty-road episodes
+    concatenated, then mean/sd over seeds."""
+    out: dict[str, dict[str, float]] = {}
+    empty = episodes_traces[episodes_traces["scenario"] == "empty"]
+    for driver, g in empty.groupby("driver"):
+        vals = []
+        for _, gs in g.groupby("seed"):
+            vals.append(dm.authors_jerk([e["steer"].to_numpy() for _, e in gs.groupby("track")]))
+        arr = np.asarray(vals, dtype=float)
+        out[str(driver)] = {
+            "mean": float(arr.mean()),
+            "sd": float(arr.std(ddof=1)) if arr.size > 1 else math.nan,
+        }
+    return out
+
+
+def table2(inp: Inputs, cfg: ReportSteeringConfig, authors_jerk: Mapping[str, Any]) -> Table:
+    """Our Table 2 (empty road) beside the paper's."""
+    km = {m: v / 1000.0 for m, v in paper.column("distance_m").items()}
+    cols = [
+        Column("test/mae", "Test MAE", paper.column("mae")),
+        Column("empty/distance_km", "Distance (km)", km, lower_is_better=False),
+        Column("empty/jerk_rad_s3", "Jerk (rad/s³)", paper.column("jerk")),
+        Column("empty/authors_jerk", "Jerk, authors' def."),
+        Column("empty/entropy", "Steering entropy"),
+        Column("empty/laps", "Laps", lower_is_better=False),
+    ]
+    rows: list[tuple[str, Mapping[str, Mapping[str, float]]]] = []
+    for m in [*inp.models, EXPERT]:
+        stats = _km(inp.summaries[m])
+        if m in authors_jerk:
+            stats["empty/authors_jerk"] = authors_jerk[m]
+        rows.append((name(m, cfg), stats))
+    for c in cols:
+        c.paper = {name(k, cfg): v for k, v in c.paper.items()}
+    caption = (
+        "Mean ± sd over seeds; each seed's value is its mean over the test tracks. Test MAE on "
+        "the normalised steering command (× 0.3665 for rad). Jerk: mean |Δ³δ|/Δt³ of the "
+        "applied steering angle per episode; the paper's jerk is the authors' signed mean with "
+        "Δt = 0.1 s (next column, same definition on our episodes). † not ranked."
+    )
+    return Table(cols, rows, not_ranked={name(EXPERT, cfg)}, caption=caption)
+
+
+def traffic_table(inp: Inputs, cfg: ReportSteeringConfig) -> Table:
+    cols = [
+        Column("traffic/distance_km", "Distance (km)", lower_is_better=False),
+        Column("traffic/jerk_rad_s3", "Jerk (rad/s³)"),
+        Column("traffic/entropy", "Steering entropy"),
+        Column("traffic/laps", "Laps", lower_is_better=False),
+        Column("traffic/on_policy_mae", "On-policy MAE"),
+        Column("test/mae_d2", "Test MAE (D2 rows)"),
+    ]
+    rows = [(name(m, cfg), _km(inp.summaries[m])) for m in [*inp.models, EXPERT]]
+    return Table(cols, rows, not_ranked={name(EXPERT, cfg)})
+
+
+def parameter_table(inp: Inputs, cfg: ReportSteeringConfig) -> str:
+    lines = [
+        "| model | parameters (ours) | parameters (paper) | training tracks (ours) | (paper) |",
+        "|---|---|---|---|---|",
+    ]
+    for m in inp.models:
+        pp = paper.PARAMETERS.get(m)
+        pt = paper.TRAIN_TRACKS.get(m)
+        lines.append(
+            f"| {name(m, cfg)} | {inp.parameters[m]:,} | {'–' if pp is None else f'{pp:,}'} | "
+            f"{inp.n_tracks[m]} | {'–' if pt is None else pt} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def per_track_frame(inp: Inputs, scenario: str, metric: str = "distance_m") -> pd.DataFrame:
+    """Tracks x drivers: the mean over seeds of ``metric``."""
+    e = inp.episodes[inp.episodes["scenario"] == scenario]
+    table = e.pivot_table(index="track", columns="driver", values=metric, aggfunc="mean")
+    order = [m for m in [*inp.models, EXPERT] if m in table.columns]
+    return table[order]
+
+
+def per_track_markdown(frame: pd.DataFrame, cfg: ReportSteeringConfig, scale: float) -> str:
+    head = ["track", *(name(c, cfg) for c in frame.columns)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for track, row in frame.iterrows():
+        lines.append(
+            f"| {track} | " + " | ".join(fmt(float(v) * scale) for v in row.to_numpy()) + " |"
+        )
+    means = frame.mean(axis=0)
+    lines.append("| **mean** | " + " | ".join(fmt(float(v) * scale) for v in means) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# --- findings --------------------------------------------------------------------------------
+def _paired(inp: Inputs, a: str, b: str, scenario: str = "empty") -> tuple[float, int, float]:
+    """(mean per-track difference a - b in m, tracks where a drove farther, Wilcoxon p) over
+    the per-track means (same tracks, same traffic)."""
+    f = per_track_frame(inp, scenario)
+    if a not in f or b not in f:
+        return math.nan, 0, math.nan
+    d = (f[a] - f[b]).dropna().to_numpy()
+    if d.size == 0:
+        return math.nan, 0, math.nan
+    from scipy.stats import wilcoxon
+
+    p = float(wilcoxon(d).pvalue) if np.any(d != 0) and d.size >= 5 else math.nan
+    return float(d.mean()), int((d > 0).sum()), p
+
+
+def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
+    """Statements computed from the numbers, including where PERNN loses."""
+    out: list[str] = []
+    models = inp.models
+    dist = {m: _stat(inp, m, "empty/distance_m")[0] for m in [*models, EXPERT]}
+    jerk = {m: _stat(inp, m, "empty/jerk_rad_s3")[0] for m in models}
+    mae = {m: _stat(inp, m, "test/mae")[0] for m in models}
+    ranked = sorted(models, key=lambda m: -dist[m])
+    out.append(
+        "Distance before leaving the track (empty road, mean over test tracks and seeds), "
+        "farthest first: "
+        + ", ".join(f"{name(m, cfg)} {dist[m]:.0f} m" for m in ranked)
+        + f"; the expert through the same harness {dist[EXPERT]:.0f} m."
+    )
+    out.append(
+        "Test MAE, best first: "
+        + ", ".join(f"{name(m, cfg)} {fmt(mae[m])}" for m in sorted(models, key=lambda m: mae[m]))
+        + "."
+    )
+    if "pernn" in models and "fcnn_large" in models:
+        ratio = dist["pernn"] / dist["fcnn_large"] if dist["fcnn_large"] > 0 else math.nan
+        diff, wins, p = _paired(inp, "pernn", "fcnn_large")
+        n = len(per_track_frame(inp, "empty"))
+        holds = ratio >= ABOUT_AS_FAR
+        pd_, pl_ = paper.TABLE2["pernn"]["distance_m"], paper.TABLE2["fcnn_large"]["distance_m"]
+        out.append(
+            f"Claim 'PERNN ({inp.parameters['pernn']:,} parameters, {inp.n_tracks['pernn']} "
+            f"tracks) drives about as far as FCNN-large ({inp.parameters['fcnn_large']:,}, "
+            f"{inp.n_tracks['fcnn_large']} tracks)': {'holds' if holds else 'does not hold'} "
+            f"here as a ratio (PERNN/FCNN-large distance = {ratio:.2f}; 'about as far' = at least "
+            f"{ABOUT_AS_FAR:.0%}); PERNN drove farther on {wins} of {n} test tracks, mean "
+            f"per-track difference {diff:+.0f} m, Wilcoxon signed-rank p = {fmt(p)}. In absolute "
+            f"terms neither drives far: {dist['pernn']:.0f} and {dist['fcnn_large']:.0f} m "
+            f"against the paper's {pd_:.0f} and {pl_:.0f} m and the expert's "
+            f"{dist[EXPERT]:.0f} m through the same harness."
+        )
+    physics = [m for m in ("pinn", "penn", "pernn") if m in models]
+    fcnn_all = [m for m in models if m.startswith("fcnn")]
+    if physics and fcnn_all:
+        dp = float(np.mean([dist[m] for m in physics]))
+        df = float(np.mean([dist[m] for m in fcnn_all]))
+        best_fcnn = max(fcnn_all, key=lambda m: dist[m])
+        beaten = [m for m in physics if dist[m] > dist[best_fcnn]]
+        out.append(
+            f"Physics-informed models ({', '.join(name(m, cfg) for m in physics)}, 6 tracks) "
+            f"drove {dp:.0f} m on average, the FCNNs {df:.0f} m; "
+            f"{len(beaten)} of {len(physics)} beat the best FCNN ({name(best_fcnn, cfg)}, "
+            f"{dist[best_fcnn]:.0f} m)."
+        )
+    if "pernn" in models:
+        fcnns = [m for m in models if m.startswith("fcnn")]
+        lower = [m for m in fcnns if jerk["pernn"] < jerk[m]]
+        rel = ", ".join(f"{name(m, cfg)} {jerk['pernn'] / jerk[m]:.2f}" for m in fcnns)
+        verdict = (
+            "holds"
+            if len(lower) == len(fcnns) and all(jerk["pernn"] < 0.5 * jerk[m] for m in fcnns)
+            else "does not hold"
+        )
+        out.append(
+            f"Claim 'PERNN steers with far less jerk than the FCNNs' (taken as less than half "
+            f"of each FCNN's): {verdict}: PERNN's jerk is {fmt(jerk['pernn'])} rad/s³, ratio to "
+            f"{rel}; lower than {len(lower)} of {len(fcnns)} FCNNs."
+        )
+        best = ranked[0]
+        out.append(
+            f"PERNN ranks {ranked.index('pernn') + 1} of {len(models)} by distance"
+            + ("" if best == "pernn" else f" (best: {name(best, cfg)})")
+            + f" and {sorted(models, key=lambda m: mae[m]).index('pernn') + 1} of "
+            f"{len(models)} by test MAE."
+        )
+        for other in ("penn", "pinn", "fcnn_small"):
+            if other in models:
+                diff, wins, p = _paired(inp, "pernn", other)
+                out.append(
+                    f"PERNN vs {name(other, cfg)} (same 6 tracks): distance "
+                    f"{dist['pernn']:.0f} vs {dist[other]:.0f} m (farther on {wins} tracks, "
+                    f"p = {fmt(p)}), test MAE {fmt(mae['pernn'])} vs {fmt(mae[other])}."
+                )
+    fcnn_sizes = [m for m in ("fcnn_small", "fcnn_medium", "fcnn_large") if m in models]
+    if len(fcnn_sizes) >= 2:
+        maes = [mae[m] for m in fcnn_sizes]
+        dists = [dist[m] for m in fcnn_sizes]
+        mono = all(a > b for a, b in itertools.pairwise(maes))
+        mono_d = all(a < b for a, b in itertools.pairwise(dists))
+        out.append(
+            f"FCNN data-size study ({', '.join(str(inp.n_tracks[m]) for m in fcnn_sizes)} "
+            f"tracks): test MAE {'falls' if mono else 'does not fall monotonically'} "
+            f"({', '.join(fmt(v) for v in maes)}); distance "
+            f"{'grows' if mono_d else 'does not grow monotonically'} "
+            f"({', '.join(f'{v:.0f}' for v in dists)} m)."
+        )
+    if len(models) >= 3:
+        from scipy.stats import spearmanr
+
+        rho = float(spearmanr([mae[m] for m in models], [dist[m] for m in models]).statistic)
+        if rho > 0.3:
+            verdict = "the models with the lower test MAE drove less far"
+        elif rho < -0.3:
+            verdict = "the models with the lower test MAE drove farther"
+        else:
+            verdict = "test MAE says little about live distance"
+        out.append(
+            f"Offline accuracy and driving: Spearman correlation of test MAE with live distance "
+            f"over the {len(models)} models = {rho:+.2f}: {verdict}."
+        )
+    left = inp.episodes[(inp.episodes["driver"] != EXPERT)]
+    share = float(left["left_track"].mean()) if len(left) else math.nan
+    short = float((left["distance_m"] < 1000).mean()) if len(left) else math.nan
+    out.append(
+        f"Of {len(left)} live model episodes, {share:.0%} ended by leaving the track and "
+        f"{short:.0%} before 1 km; the expert left the track in "
+        f"{_stat(inp, EXPERT, 'empty/left_track')[0]:.0%} of its empty-road episodes."
+    )
+    mae_on = {m: _stat(inp, m, "empty/on_policy_mae")[0] for m in models}
+    out.append(
+        "Compounding error: on the states the models visit, their steering differs from the "
+        "expert's by "
+        + ", ".join(f"{name(m, cfg)} {fmt(mae_on[m])}" for m in models)
+        + " (mean absolute command), against a test MAE of "
+        + f"{fmt(min(mae.values()))}–{fmt(max(mae.values()))} on the expert's own states."
+    )
+    cats = inp.split.get("categories", {})
+    n_test = inp.split.get("rows", {}).get("test", 0)
+    counts = ", ".join(f"{c} {cats.get(c, 0)}" for c in ("A", "B", "C"))
+    out.append(
+        f"Scenario categories on the {n_test:,} cleaned test rows: {counts} rows (the paper's "
+        "1-based O8..O10 lie to the car's left, so opponents rarely qualify)."
+    )
+    speed_train = inp.split.get("train_mean_speed_kmh")
+    speed_live = _stat(inp, EXPERT, "empty/mean_speed_kmh")[0]
+    if speed_train:
+        out.append(
+            f"Speed: the shared controller drives at {speed_live:.0f} km/h on average (expert "
+            f"steering), the demonstrations at {speed_train:.0f} km/h (berniw's own pace), so "
+            "every model steers at speeds below most of its training data."
+        )
+    return out
+
+
+# --- figures ---------------------------------------------------------------------------------
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    with io.atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def _scatter(
+    inp: Inputs,
+    cfg: ReportSteeringConfig,
+    x_of: Mapping[str, float],
+    key: str,
+    paper_x: Mapping[str, float],
+    paper_y: Mapping[str, float],
+    xlabel: str,
+    ylabel: str,
+    path: Path,
+    logx: bool = False,
+    scale: float = 1.0,
+) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, m in enumerate(inp.models):
+        mean, sd = _stat(inp, m, key)
+        color = f"C{i}"
+        ax.errorbar(
+            x_of[m],
+            mean * scale,
+            yerr=sd * scale if math.isfinite(sd) else None,
+            fmt="o",
+            color=color,
+            capsize=3,
+            label=f"{name(m, cfg)} (ours)",
+        )
+        if m in paper_y and m in paper_x:
+            ax.plot(paper_x[m], paper_y[m] * scale, "x", color=color, ms=8)
+    ax.plot([], [], "kx", label="paper")
+    if logx:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _intermediates(
+    results_root: Path, models: Sequence[str], cfg: ReportSteeringConfig, out_dir: Path
+) -> tuple[Path | None, pd.DataFrame]:
+    frames = []
+    for m in models:
+        f = results_root / m / "intermediates.parquet"
+        if f.exists():
+            frames.append(io.read_parquet(f).assign(model=m))
+    if not frames:
+        return None, pd.DataFrame()
+    df = pd.concat(frames, ignore_index=True)
+    df["category"] = df["scenario_category"].replace("", "other")
+    cats = ["A", "B", "C", "other"]
+    fig, axes = plt.subplots(2, len(frames) + 1, figsize=(4 * (len(frames) + 1), 6.5))
+    panels = [(m, df[df["model"] == m], "theta_pred", "lookahead_pred") for m in df.model.unique()]
+    panels.append(
+        (
+            "heuristic labels",
+            df[df["model"] == df["model"].iloc[0]],
+            "theta_label",
+            "lookahead_label",
+        )
+    )
+    for j, (title, part, th, la) in enumerate(panels):
+        for cat in cats:
+            sub = part[part["category"] == cat]
+            if len(sub) == 0:
+                continue
+            axes[0, j].hist(
+                np.degrees(sub[th]),
+                bins=60,
+                range=(-90, 90),
+                density=True,
+                histtype="step",
+                label=f"{cat} (n={len(sub)})",
+            )
+            axes[1, j].hist(
+                sub[la], bins=60, range=(0, 200), density=True, histtype="step", label=cat
+            )
+        axes[0, j].set_title(name(title, cfg) if title in DISPLAY else title)
+        axes[0, j].set_xlabel("heading θ (deg, + right)")
+        axes[1, j].set_xlabel("look-ahead l (m)")
+        axes[0, j].legend(fontsize=7)
+    fig.suptitle("Intermediate variables on held-out test rows by the paper's scenario category")
+    path = _save(fig, out_dir / "intermediate_variables.png")
+    summary = (
+        df.groupby(["model", "category"])
+        .agg(
+            n=("theta_pred", "size"),
+            theta_deg_mean=("theta_pred", lambda s: float(np.degrees(s).mean())),
+            theta_deg_sd=("theta_pred", lambda s: float(np.degrees(s).std())),
+            lookahead_m_mean=("lookahead_pred", "mean"),
+            lookahead_m_sd=("lookahead_pred", "std"),
+            label_theta_deg_mean=("theta_label", lambda s: float(np.degrees(s).mean())),
+            label_lookahead_m_mean=("lookahead_label", "mean"),
+        )
+        .reset_index()
+    )
+    return path, summary
+
+
+def figures(
+    inp: Inputs,
+    cfg: ReportSteeringConfig,
+    results_root: Path,
+    models_root: Path,
+    out_dir: Path,
+) -> dict[str, Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    params = {m: float(inp.parameters[m]) for m in inp.models}
+    tracks = {m: float(inp.n_tracks[m]) for m in inp.models}
+    p_params = {m: float(v) for m, v in paper.PARAMETERS.items()}
+    p_tracks = {m: float(v) for m, v in paper.TRAIN_TRACKS.items()}
+    p_mae, p_dist = paper.column("mae"), paper.column("distance_m")
+    specs = [
+        (
+            "mae_vs_parameters",
+            params,
+            "test/mae",
+            p_params,
+            p_mae,
+            "parameters",
+            "test MAE",
+            True,
+            1.0,
+        ),
+        (
+            "mae_vs_tracks",
+            tracks,
+            "test/mae",
+            p_tracks,
+            p_mae,
+            "training tracks",
+            "test MAE",
+            False,
+            1.0,
+        ),
+        (
+            "distance_vs_parameters",
+            params,
+            "empty/distance_m",
+            p_params,
+            p_dist,
+            "parameters",
+            "distance before leaving the track (m)",
+            True,
+            1.0,
+        ),
+        (
+            "distance_vs_tracks",
+            tracks,
+            "empty/distance_m",
+            p_tracks,
+            p_dist,
+            "training tracks",
+            "distance before leaving the track (m)",
+            False,
+            1.0,
+        ),
+    ]
+    for key, xs, metric, px, py, xl, yl, logx, scale in specs:
+        paths[key] = _scatter(
+            inp, cfg, xs, metric, px, py, xl, yl, out_dir / f"{key}.png", logx, scale
+        )
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, m in enumerate([*inp.models, EXPERT]):
+        d, dsd = _stat(inp, m, "empty/distance_m")
+        j, jsd = _stat(inp, m, "empty/jerk_rad_s3")
+        ax.errorbar(
+            j,
+            d,
+            xerr=jsd if math.isfinite(jsd) else None,
+            yerr=dsd if math.isfinite(dsd) else None,
+            fmt="o",
+            color=f"C{i}",
+            capsize=3,
+            label=name(m, cfg),
+        )
+    ax.set_xlabel("steering jerk (rad/s³)")
+    ax.set_ylabel("distance before leaving the track (m)")
+    ax.legend(fontsize=7)
+    paths["distance_vs_jerk"] = _save(fig, out_dir / "distance_vs_jerk.png")
+    inter, summary = _intermediates(results_root, cfg.intermediate_models, cfg, out_dir)
+    if inter is not None:
+        paths["intermediate_variables"] = inter
+        io.write_csv(summary, out_dir / "intermediate_variables.csv", index=False)
+    trace = _trace_figure(inp, cfg, results_root, out_dir)
+    if trace is not None:
+        paths["steering_traces"] = trace
+    paths["learning_curves"] = _learning_curves(inp, cfg, models_root, out_dir)
+    return paths
+
+
+def _trace_figure(
+    inp: Inputs, cfg: ReportSteeringConfig, results_root: Path, out_dir: Path
+) -> Path | None:
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    drawn = 0
+    for i, m in enumerate([*inp.models, EXPERT]):
+        f = results_root / m / "traces.parquet"
+        if not f.exists():
+            continue
+        t = io.read_parquet(
+            f, columns=["driver", "seed", "track", "scenario", "dist_raced", "steer", "time_s"]
+        )
+        seed = -1 if m == EXPERT else cfg.trace_seed
+        part = t[(t.track == cfg.trace_track) & (t.scenario == "empty") & (t.seed == seed)]
+        part = part[part.time_s >= 0]
+        if len(part):
+            ax.plot(part.dist_raced, part.steer, lw=0.8, color=f"C{i}", label=name(m, cfg))
+            drawn += 1
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("distance raced (m)")
+    ax.set_ylabel("applied steering command")
+    ax.set_title(
+        f"Steering on {cfg.trace_track} (empty road, seed {cfg.trace_seed}) until "
+        "leaving the track"
+    )
+    ax.legend(fontsize=7, ncol=4)
+    return _save(fig, out_dir / "steering_traces.png")
+
+
+def _learning_curves(
+    inp: Inputs, cfg: ReportSteeringConfig, models_root: Path, out_dir: Path
+) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, m in enumerate(inp.models):
+        h = models_root / m / f"seed_{cfg.trace_seed}" / "history.csv"
+        if h.exists():
+            df = pd.read_csv(h)
+            if "val/steer_mae" in df:
+                ax.plot(df["global_epoch"], df["val/steer_mae"], color=f"C{i}", label=name(m, cfg))
+    ax.set_xlabel("epoch (all phases)")
+    ax.set_ylabel("validation MAE of the steering command")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    return _save(fig, out_dir / "learning_curves.png")
+
+
+# --- the report ------------------------------------------------------------------------------
+def load_traces(results_root: Path, drivers: Sequence[str]) -> pd.DataFrame:
+    """The live steering traces (driver, seed, track, scenario, steer) of every driver."""
+    frames = []
+    for m in drivers:
+        f = results_root / m / "traces.parquet"
+        if f.exists():
+            frames.append(
+                io.read_parquet(f, columns=["driver", "seed", "track", "scenario", "steer"])
+            )
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def write_report(
+    inp: Inputs,
+    cfg: ReportSteeringConfig,
+    figs: Mapping[str, Path],
+    out_md: Path,
+    tables_dir: Path,
+    context: Mapping[str, Any],
+    traces: pd.DataFrame | None = None,
+) -> str:
+    authors = authors_jerk_by_seed(traces) if traces is not None and len(traces) else {}
+    t2 = table2(inp, cfg, authors)
+    tt = traffic_table(inp, cfg)
+    t2.write(tables_dir / "table2")
+    tt.write(tables_dir / "traffic")
+    empty_tracks = per_track_frame(inp, "empty")
+    traffic_tracks = per_track_frame(inp, "traffic")
+    io.write_csv(empty_tracks, tables_dir / "per_track_distance_empty.csv")
+    io.write_csv(traffic_tracks, tables_dir / "per_track_distance_traffic.csv")
+    io.write_csv(inp.episodes, tables_dir / "episodes.csv", index=False)
+    mae_tracks = pd.DataFrame(
+        {
+            name(m, cfg): pd.DataFrame(inp.test_mae_per_track.get(m, {})).mean(axis=1)
+            for m in inp.models
+        }
+    )
+    io.write_csv(mae_tracks, tables_dir / "per_track_test_mae.csv")
+    rel = {k: p.relative_to(out_md.parent) for k, p in figs.items()}
+    seeds = sorted({int(s) for m in inp.models for s in inp.per_seed[m]})
+    split = inp.split
+    car = inp.car
+    speed = {m: v.get("ticks_per_s", math.nan) for m, v in inp.live_speed.items()}
+    parts = [
+        "# TORCS steering: physics-encoded networks vs FCNNs, driving live on unseen tracks\n",
+        f"Profile `{context.get('profile')}`, seeds {seeds} (mean ± sd over seeds), commit "
+        f"{context.get('git_commit')}. Generated by `dvc repro report_steering`.\n",
+        "## Set-up\n",
+        f"- Test tracks ({len(split['tracks']['test'])}, never trained or validated on): "
+        f"{', '.join(split['tracks']['test'])}. Validation: "
+        f"{', '.join(split['tracks']['val'])}. Training sets: "
+        + "; ".join(f"{k} = {v['n_tracks']} tracks" for k, v in split["train_sets"].items())
+        + ".",
+        f"- Inputs: {split['n_features']} features (the authors' set); scalers fitted on each "
+        f"model's training rows. Training rows: every {context.get('stride')}th tick; the "
+        f"steering loss on {context.get('phase2_data')} rows.",
+        f"- Pure pursuit with the wheelbase of {car.get('car')}: {car.get('wheelbase_m')} m "
+        f"({car.get('source')}), steer lock {fmt(car.get('steer_lock_rad'))} rad.",
+        f"- Live: every seed of every model drives every test track once on an empty road and "
+        f"once in traffic ({', '.join(SCENARIOS)}), up to {context.get('max_distance_m'):.0f} m "
+        f"or {context.get('max_time_s'):.0f} s of race time, ending at the first tick with "
+        "|trackPos| > 1. One shared speed controller and gear logic for every driver "
+        f"({context.get('controller')}); the expert's steering through the same harness is the "
+        "upper reference.",
+        f"- Steering entropy: Nakayama's, α = {fmt(split.get('entropy_alpha_cmd'))} (command "
+        "units) from the expert's clean demonstrations on the training tracks.\n",
+        "## Table 2 (empty road)\n",
+        t2.markdown(),
+        "\n## Traffic\n",
+        tt.markdown(),
+        "\n## Parameters\n",
+        parameter_table(inp, cfg),
+        "\n## Findings (computed from the numbers above)\n",
+        "\n".join(f"- {f}" for f in findings(inp, cfg)) + "\n",
+        "\n## Per-track distance before leaving the track (km, mean over seeds)\n",
+        "Empty road:\n",
+        per_track_markdown(empty_tracks, cfg, 1e-3),
+        "\nTraffic:\n",
+        per_track_markdown(traffic_tracks, cfg, 1e-3),
+        "\n## Live evaluation throughput (ticks/s, whole stage incl. simulator start-up)\n",
+        ", ".join(f"{name(m, cfg)} {v:.0f}" for m, v in speed.items()) + "\n",
+        "\n## Figures\n",
+    ]
+    for k, p in rel.items():
+        parts.append(f"![{k}]({p})\n")
+    text = "\n".join(parts)
+    io.write_text(text, out_md)
+    return text
+
+
+def summary_metrics(inp: Inputs) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for m in [*inp.models, EXPERT]:
+        for k in (
+            "test/mae",
+            "empty/distance_m",
+            "empty/jerk_rad_s3",
+            "empty/entropy",
+            "traffic/distance_m",
+        ):
+            mean, _ = _stat(inp, m, k)
+            if math.isfinite(mean):
+                out[f"{m}/{k}"] = mean
+    return out

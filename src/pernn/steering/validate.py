@@ -1,0 +1,333 @@
+"""validate_torcs: Great Expectations (1.x, ephemeral, in memory) on the canonical tick table.
+
+The expectation runner and the check records are the flux validation's
+(:func:`pernn.flux.validate.run_specs`); this module only says what to expect of driving logs.
+Every check is *critical* (a failure stops the pipeline with a :class:`~pernn.errors.DataError`
+naming the check, column, number of rows and examples) or a *warning* (reported only):
+
+======================  =====================================================  ==========
+check                   what                                                   severity
+======================  =====================================================  ==========
+table.rows              at least one row                                       critical
+schema.<col>            every canonical column exists; sensors are float64     critical
+missing.<col>           no missing value in any id, sensor or action column    critical
+ids.*                   scenario among the configured ones; category road,     critical
+                        dirt or oval
+time.increasing         race time strictly increasing within each episode      critical
+time.regular            row-to-row steps of one robot tick (20-22 ms)          warning
+range.track_k           range finders in 0..200 m or exactly -1 (off track)    critical
+track.all_or_none       all 19 finders at -1 together (SCR's off-track)        warning
+range.opponents_k       0..200 m                                               critical
+range.angle             abs(angle) <= pi                                       critical
+range.steer, accel ..   steering in [-1, 1]; pedals and clutch in [0, 1];      critical
+                        gear -1..6, gear command -1..7 (berniw requests a 7th
+                        gear that car1-trb1 does not have; TORCS ignores it)
+range.speed*, rpm, ..   plausible magnitudes (more than                        critical /
+                        ``range_critical_fraction`` outside: a unit error)     warning
+======================  =====================================================  ==========
+
+Per-episode time steps and the finder checks run on derived columns (``_dt_next_s``,
+``_finders_in_gap``, ``_finders_off``), as the flux validation does for its time grid.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pernn.errors import DataError
+from pernn.flux.validate import Check, Severity, Spec, run_specs
+from pernn.steering import columns as sc
+from pernn.steering.config import ValidateConfig
+
+log = logging.getLogger(__name__)
+
+DT_NEXT, IN_GAP, OFF = "_dt_next_s", "_finders_in_gap", "_finders_off"
+CATEGORIES = ("road", "dirt", "oval")
+ID_STRINGS = (sc.SOURCE, sc.SCENARIO, sc.TRACK, sc.CATEGORY, sc.EPISODE_ID)
+REQUIRED = (*sc.ID_COLUMNS, sc.TIME, sc.LAP, *sc.SCR_NAMES)
+
+
+@dataclass(frozen=True)
+class TorcsValidationReport:
+    source: str
+    n_rows: int
+    checks: list[Check]
+    stats: dict[str, Any]
+
+    @property
+    def critical_failures(self) -> list[Check]:
+        return [c for c in self.checks if c.severity == "critical" and not c.success]
+
+    @property
+    def warnings(self) -> list[Check]:
+        return [c for c in self.checks if c.severity == "warning" and not c.success]
+
+    @property
+    def success(self) -> bool:
+        return not self.critical_failures
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "success": self.success,
+            "n_rows": self.n_rows,
+            "n_checks": len(self.checks),
+            "n_critical_failed": len(self.critical_failures),
+            "n_warnings": len(self.warnings),
+            "stats": self.stats,
+            "checks": {
+                c.id: {k: v for k, v in asdict(c).items() if k != "id"} for c in self.checks
+            },
+        }
+
+
+def derived_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` plus the per-episode time step to the next tick and per-row finder counts."""
+    extra: dict[str, Any] = {}
+    if {sc.TIME, sc.EPISODE_ID} <= set(df.columns):
+        t = df[sc.TIME].to_numpy(dtype=np.float64)
+        ep = df[sc.EPISODE_ID].to_numpy()
+        same = np.r_[ep[1:] == ep[:-1], False]
+        extra[DT_NEXT] = np.where(same, np.r_[np.diff(t), np.nan], np.nan)
+    finders = [c for c in sc.TRACK_FINDERS if c in df.columns]
+    if finders and all(pd.api.types.is_float_dtype(df[c]) for c in finders):
+        f = df[finders].to_numpy(dtype=np.float64)
+        extra[IN_GAP] = ((f > -1.0) & (f < 0.0)).sum(axis=1)
+        extra[OFF] = (f == -1.0).sum(axis=1)
+    return df.assign(**extra) if extra else df
+
+
+def _ranges(cfg: ValidateConfig) -> dict[str, tuple[float, float, Severity]]:
+    """column -> (min, max, severity of *any* value outside); a share above
+    ``range_critical_fraction`` is always critical."""
+    v, r = cfg.max_speed_kmh, cfg.max_rpm
+    out: dict[str, tuple[float, float, Severity]] = {
+        sc.ANGLE: (-math.pi, math.pi, "critical"),
+        sc.STEER: (-1.0, 1.0, "critical"),
+        "accel": (0.0, 1.0, "critical"),
+        "brake": (0.0, 1.0, "critical"),
+        "clutch": (0.0, 1.0, "critical"),
+        "gear": (-1.0, 6.0, "critical"),
+        "gear_cmd": (-1.0, 7.0, "critical"),  # berniw asks for 7th on car1-trb1's 6 gears
+        "speedX": (-v, v, "warning"),
+        "speedY": (-v, v, "warning"),
+        "speedZ": (-v, v, "warning"),
+        "rpm": (0.0, r, "warning"),
+        sc.DAMAGE: (0.0, 1e5, "warning"),
+        "fuel": (0.0, 1e3, "warning"),
+        sc.DIST_RACED: (0.0, 1e6, "warning"),
+    }
+    for c in sc.TRACK_FINDERS:
+        out[c] = (-1.0, 200.0, "critical")
+    for c in sc.OPPONENTS:
+        out[c] = (0.0, 200.0, "critical")
+    return out
+
+
+def build_specs(df: pd.DataFrame, cfg: ValidateConfig) -> list[Spec]:
+    import great_expectations.expectations as gxe
+
+    specs: list[Spec] = []
+
+    def add(check: str, severity: Severity, expectation: Any, description: str) -> None:
+        specs.append(Spec(check, severity, expectation, description))
+
+    add("table.rows", "critical", gxe.ExpectTableRowCountToBeBetween(min_value=1), "a row")
+    for col in REQUIRED:
+        add(f"schema.{col}", "critical", gxe.ExpectColumnToExist(column=col), "the column")
+    present = [c for c in REQUIRED if c in df.columns]
+    for col in present:
+        add(
+            f"missing.{col}",
+            "critical",
+            gxe.ExpectColumnValuesToNotBeNull(column=col),
+            "no missing value",
+        )
+    for col in (sc.TIME, *sc.SCR_NAMES):
+        if col in df.columns:
+            add(
+                f"schema.{col}.dtype",
+                "critical",
+                gxe.ExpectColumnValuesToBeInTypeList(column=col, type_list=["float64"]),
+                "float64",
+            )
+    if sc.SCENARIO in df.columns:
+        add(
+            "ids.scenario",
+            "critical",
+            gxe.ExpectColumnValuesToBeInSet(column=sc.SCENARIO, value_set=list(cfg.scenarios)),
+            f"scenario in {list(cfg.scenarios)}",
+        )
+    if sc.CATEGORY in df.columns:
+        add(
+            "ids.category",
+            "critical",
+            gxe.ExpectColumnValuesToBeInSet(column=sc.CATEGORY, value_set=list(CATEGORIES)),
+            f"category in {list(CATEGORIES)}",
+        )
+    if DT_NEXT in df.columns:
+        lo, hi = cfg.tick_s
+        add(
+            "time.increasing",
+            "critical",
+            gxe.ExpectColumnValuesToBeBetween(column=DT_NEXT, min_value=0.0, strict_min=True),
+            "race time strictly increasing within each episode",
+        )
+        add(
+            "time.regular",
+            "warning",
+            gxe.ExpectColumnValuesToBeBetween(
+                column=DT_NEXT, min_value=lo, max_value=hi, mostly=cfg.min_regular_fraction
+            ),
+            f">= {cfg.min_regular_fraction:.0%} of steps one robot tick ({lo:g}..{hi:g} s)",
+        )
+    if IN_GAP in df.columns:
+        add(
+            "track.finders",
+            "critical",
+            gxe.ExpectColumnValuesToBeBetween(column=IN_GAP, min_value=0, max_value=0),
+            "no range finder between -1 and 0 m (valid: 0..200 m, or exactly -1 off track)",
+        )
+        add(
+            "track.all_or_none",
+            "warning",
+            gxe.ExpectColumnValuesToBeInSet(column=OFF, value_set=[0, len(sc.TRACK_FINDERS)]),
+            "all finders at -1 together (off track) or none",
+        )
+    bad = cfg.range_critical_fraction
+    for col, (lo, hi, severity) in _ranges(cfg).items():
+        if col not in df.columns or not pd.api.types.is_float_dtype(df[col]):
+            continue
+        if severity == "critical":
+            add(
+                f"range.{col}",
+                "critical",
+                gxe.ExpectColumnValuesToBeBetween(column=col, min_value=lo, max_value=hi),
+                f"within {lo:g}..{hi:g}",
+            )
+        else:
+            add(
+                f"range.{col}.critical",
+                "critical",
+                gxe.ExpectColumnValuesToBeBetween(
+                    column=col, min_value=lo, max_value=hi, mostly=1.0 - bad
+                ),
+                f"at most {bad:.1%} outside {lo:g}..{hi:g} (else a unit error)",
+            )
+            add(
+                f"range.{col}",
+                "warning",
+                gxe.ExpectColumnValuesToBeBetween(column=col, min_value=lo, max_value=hi),
+                f"within {lo:g}..{hi:g}",
+            )
+    return specs
+
+
+def column_stats(df: pd.DataFrame) -> dict[str, Any]:
+    stats: dict[str, Any] = {}
+    for col in (sc.TIME, sc.ANGLE, sc.TRACK_POS, "speedX", sc.STEER, sc.DAMAGE):
+        if col in df.columns and pd.api.types.is_numeric_dtype(df[col]) and len(df):
+            s = df[col]
+            stats[col] = {"min": float(s.min()), "max": float(s.max()), "mean": float(s.mean())}
+    if sc.EPISODE_ID in df.columns:
+        stats["episodes"] = int(df[sc.EPISODE_ID].nunique())
+    if sc.TRACK in df.columns:
+        stats["tracks"] = int(df[sc.TRACK].nunique())
+    if sc.SCENARIO in df.columns:
+        stats["rows_by_scenario"] = {
+            str(k): int(v) for k, v in df[sc.SCENARIO].value_counts().items()
+        }
+    return stats
+
+
+def validate_table(
+    df: pd.DataFrame, cfg: ValidateConfig, source: str = "<table>"
+) -> TorcsValidationReport:
+    """Run every check (does not raise; see :func:`raise_on_critical`)."""
+    frame = derived_frame(df)
+    checks = [
+        _name_finders(c, df, cfg.n_examples)
+        for c in run_specs(frame, build_specs(frame, cfg), cfg.n_examples)
+    ]
+    report = TorcsValidationReport(source, len(df), checks, column_stats(df))
+    for c in report.warnings:
+        log.warning("%s: %s: %s (%s rows)", source, c.id, c.description, c.unexpected_count)
+    return report
+
+
+def _name_finders(check: Check, df: pd.DataFrame, n: int) -> Check:
+    """A failed finder-gap check names the finder columns and rows instead of the derived
+    count column."""
+    if check.id != "track.finders" or check.success:
+        return check
+    f = df[sc.TRACK_FINDERS]
+    bad = (f > -1.0) & (f < 0.0)
+    cols = [c for c in sc.TRACK_FINDERS if bool(bad[c].any())]
+    rows = np.flatnonzero(bad.any(axis=1).to_numpy())
+    examples = []
+    for i in rows[:n]:
+        col = next(c for c in cols if bool(bad[c].iloc[i]))
+        ep = df[sc.EPISODE_ID].iloc[i] if sc.EPISODE_ID in df else "?"
+        tick = df[sc.TICK].iloc[i] if sc.TICK in df else i
+        examples.append(f"{ep} tick {tick}: {col} = {float(f[col].iloc[i]):g}")
+    from dataclasses import replace
+
+    return replace(check, column=", ".join(cols), examples=examples)
+
+
+def raise_on_critical(report: TorcsValidationReport, report_md: str | Path | None = None) -> None:
+    failed = report.critical_failures
+    if not failed:
+        return
+    first = failed[0]
+    tail = []
+    if len(failed) > 1:
+        tail.append(f"{len(failed) - 1} more critical check(s) failed")
+    if report_md is not None:
+        tail.append(f"see {report_md}")
+    raise DataError(
+        report.source,
+        f"validate_torcs: {first.id} failed",
+        column=first.column,
+        n_rows=first.unexpected_count,
+        examples=first.examples or ([first.observed] if first.observed else None),
+        expected="; ".join([first.description, *tail]),
+    )
+
+
+def report_markdown(report: TorcsValidationReport) -> str:
+    verdict = "PASSED" if report.success else "FAILED"
+    lines = [
+        f"# Validation of the TORCS driving logs: {verdict}",
+        "",
+        f"- source: `{report.source}`",
+        f"- rows: {report.n_rows}, episodes: {report.stats.get('episodes', '–')}, "
+        f"tracks: {report.stats.get('tracks', '–')}",
+        f"- checks: {len(report.checks)}, critical failures: {len(report.critical_failures)}, "
+        f"warnings: {len(report.warnings)}",
+    ]
+    for title, items in (
+        ("Critical failures", report.critical_failures),
+        ("Warnings", report.warnings),
+    ):
+        lines += ["", f"## {title}", ""]
+        if not items:
+            lines.append("none")
+        for c in items:
+            n = "" if c.unexpected_count is None else f", {c.unexpected_count} rows"
+            pct = "" if c.unexpected_percent is None else f" ({c.unexpected_percent:.3f} %)"
+            ex = f"; e.g. {', '.join(c.examples[:5])}" if c.examples else ""
+            obs = f"; observed {c.observed}" if c.observed and not c.examples else ""
+            lines.append(f"- `{c.id}`: expected {c.description}{n}{pct}{ex}{obs}")
+    lines += ["", "## Columns", "", "| column | min | max | mean |", "| --- | --- | --- | --- |"]
+    for col, s in report.stats.items():
+        if isinstance(s, dict) and "min" in s:
+            lines.append(f"| {col} | {s['min']:.4g} | {s['max']:.4g} | {s['mean']:.4g} |")
+    return "\n".join(lines) + "\n"
