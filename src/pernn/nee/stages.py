@@ -61,22 +61,12 @@ def tuned_configuration(
     tune stage's best configuration applied when ``train_nee.use_tuned`` is true and the
     tuned file says a study found one. The third value describes the choice (for the metrics,
     the report and the MLflow tags)."""
-    from pernn.tune.overrides import read_tuned
+    from pernn.tune.overrides import tuned_choice
 
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
     entry = _entry(params, model)
-    info: dict[str, Any] = {"tuned": False, "reason": "no tuned file"}
-    if tuned_path is None or not tuned_path.exists():
-        return entry, train_cfg, info
-    tuned = read_tuned(tuned_path)
-    if tuned.model != model or tuned.case_study != "nee":
-        raise ConfigError(
-            f"{tuned_path}: is for {tuned.case_study}/{tuned.model}, not nee/{model}"
-        )
-    info = tuned.summary()
-    if not train_cfg.use_tuned:
-        info.update(tuned=False, reason="train_nee.use_tuned is false")
-    elif tuned.tuned:
+    tuned, info = tuned_choice(tuned_path, "nee", model, train_cfg.use_tuned)
+    if tuned is not None:
         entry, train_cfg = nc.configured(params, model, tuned.overrides)
         log.info("%s: tuned configuration of %s (trial %s)", model, tuned.study, tuned.best_trial)
     return entry, train_cfg, info
@@ -100,12 +90,9 @@ def run_train(
     seeds = list(train_cfg.seeds if seeds is None else seeds)
     splits = load_splits(data_cfg, ("train", "val"))
     physics = get_section(params, "physics") if "physics" in params else {}
-    extra_tags = {}
-    if config_info["tuned"]:
-        extra_tags = {
-            "tune_study": str(config_info["study"]),
-            "tune_trial": str(config_info["best_trial"]),
-        }
+    from pernn.tune.overrides import choice_tags
+
+    extra_tags = choice_tags(config_info)
     ctx = TrainContext(
         data_version=data_version(data_cfg),
         git_commit=git_commit(),
@@ -193,7 +180,10 @@ def run_evaluate(
 
         for seed, run_id in run_ids.items():
             if run_id:
-                Run(run_id).log_metrics(per_seed[seed])
+                run = Run(run_id)
+                run.log_metrics(per_seed[seed])
+                for f in sorted(out_dir.glob(f"*_seed_{seed}.parquet")):
+                    run.log_artifact(f, "evaluation")  # test predictions and gap fills
         parent_ids = {s.get("parent_run_id") for s in trained.values()} - {None}
         if len(parent_ids) == 1:  # the training stage's parent run (tuned or not)
             parent = Run(parent_ids.pop())

@@ -45,3 +45,27 @@ def test_seeds_nest_under_one_parent_with_tags_params_metrics_and_model(
     assert [m.step for m in history] == list(range(len(history)))
     logged = mlflow.pytorch.load_model(f"runs:/{child.info.run_id}/model")
     assert logged is not None
+
+
+def test_evaluation_logs_metrics_and_prediction_files_to_each_seed_run(
+    processed_root, tmp_path, mlflow_store
+):
+    params = make_small_params(processed_root)
+    params["tracking"] = {"uri": "sqlite:///ignored.db", "enabled": True}
+    params["train_nee"]["seeds"] = [0]
+    stages.run_gaps(params, tmp_path / "gaps.parquet")
+    models, train_json = tmp_path / "models" / "penn", tmp_path / "t.json"
+    summary = stages.run_train(params, "penn", None, models, train_json)
+    stages.run_evaluate(
+        params, "penn", models, train_json, tmp_path / "gaps.parquet", tmp_path / "ev",
+        tmp_path / "e.json",
+    )  # fmt: skip
+    client = mlflow.MlflowClient(tracking_uri=mlflow_store)
+    run_id = summary["seeds"]["0"]["run_id"]
+    run = client.get_run(run_id)
+    assert run.data.metrics["test/mae"] > 0 and "gap_1d/mae" in run.data.metrics
+    logged = {a.path for a in client.list_artifacts(run_id, "evaluation")}
+    assert "evaluation/test_predictions_seed_0.parquet" in logged
+    assert "evaluation/gapfill_rollout_seed_0.parquet" in logged
+    parent = client.get_run(summary["seeds"]["0"]["parent_run_id"])
+    assert parent.data.metrics["test/mae"] == pytest.approx(run.data.metrics["test/mae"])
