@@ -263,15 +263,16 @@ stages:
       - metrics/steering/data/split.json:
           cache: false
 
-  train_steering:                 # one stage per model; its seeds train inside it
+  tune_steering:                  # one Optuna study per model (docs/tuning.md); budget 0 = no-op
     foreach: ${train_steering.models}
     do:
       cmd: >-
-        ${python} pipelines/train_steering.py --model ${item} --data data/processed/steering
-        --split metrics/steering/data/split.json --out models/steering/${item}
-        --metrics metrics/steering/train/${item}.json --curves metrics/steering/curves/${item}
+        ${python} pipelines/tune_steering.py --model ${item}
+        --out params/tuned_steering/${item}.yaml --metrics metrics/steering/tune/${item}.json
       deps:
-        - pipelines/train_steering.py
+        - pipelines/tune_steering.py
+        - src/pernn/tune
+        - src/pernn/steering/stages.py
         - src/pernn/steering/train.py
         - src/pernn/steering/data.py
         - src/pernn/steering/policy.py
@@ -279,9 +280,60 @@ stages:
         - src/pernn/steering/car.py
         - src/pernn/nn
         - src/pernn/train
+        - data/processed/steering/train.parquet   # train and validation tracks; never test
+        - data/processed/steering/val.parquet
+        - metrics/steering/data/split.json
+      params:                     # not `tune:` (storage, workers): how, not what
+        - steering_data
+        - steering_models
+        - steering_physics
+        - split_steering.features
+        - torcs.car
+        - profile
+        - profiles
+        - tune_steering
+        - train_steering.phase2_data
+        - train_steering.stride
+        - train_steering.max_epochs
+        - train_steering.batch_size
+        - train_steering.lr
+        - train_steering.weight_decay
+        - train_steering.loss_scale
+        - train_steering.scheduler
+        - train_steering.grad_clip
+        - train_steering.threads
+        - train_steering.zero_init_residual
+        - train_steering.schedules
+      outs:
+        - params/tuned_steering/${item}.yaml:
+            cache: false          # small, readable, versioned in git
+      metrics:
+        - metrics/steering/tune/${item}.json:
+            cache: false
+
+  train_steering:                 # one stage per model; its seeds train inside it
+    foreach: ${train_steering.models}
+    do:
+      cmd: >-
+        ${python} pipelines/train_steering.py --model ${item} --data data/processed/steering
+        --split metrics/steering/data/split.json --out models/steering/${item}
+        --metrics metrics/steering/train/${item}.json --curves metrics/steering/curves/${item}
+        --tuned params/tuned_steering/${item}.yaml
+      deps:
+        - pipelines/train_steering.py
+        - src/pernn/steering/stages.py
+        - src/pernn/steering/train.py
+        - src/pernn/steering/data.py
+        - src/pernn/steering/policy.py
+        - src/pernn/steering/config.py
+        - src/pernn/steering/car.py
+        - src/pernn/nn
+        - src/pernn/train
+        - src/pernn/tune/overrides.py
         - data/processed/steering/train.parquet
         - data/processed/steering/val.parquet
         - metrics/steering/data/split.json
+        - params/tuned_steering/${item}.yaml
       params:
         - steering_models
         - steering_physics
@@ -302,6 +354,7 @@ stages:
         - train_steering.threads
         - train_steering.zero_init_residual
         - train_steering.schedules
+        - train_steering.use_tuned
       outs:
         - models/steering/${item}
       metrics:

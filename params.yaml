@@ -20,6 +20,7 @@ profiles:
   paper:
     train_nee.seeds: [0, 1, 2, 3, 4]
     tune_nee.n_trials: 50         # quick keeps the base 0: no tuning
+    tune_steering.n_trials: 30
     train_steering.seeds: [0, 1, 2, 3, 4]
     train_steering.stride: 2
     train_steering.max_epochs: null
@@ -558,6 +559,10 @@ steering_models:
         block: {hidden: [32, 16, 8, 4], layer: plain, norm: false, activation: relu, init: he}
         source: input
 
+steering_data:                    # where the tune_steering trials find split_steering's outputs
+  processed_dir: data/processed/steering          # train.parquet, val.parquet (test: never)
+  split_report: metrics/steering/data/split.json  # the tracks of each training set
+
 train_steering:
   models: [fcnn_small, fcnn_medium, fcnn_large, pinn, penn, pernn]
   seeds: [0, 1, 2, 3, 4]          # base value; the active profile sets it (profiles:)
@@ -574,6 +579,7 @@ train_steering:
   threads: 2
   export_numpy: true              # policy.npz: the numpy twin the live evaluation drives with
   zero_init_residual: true        # PERNN's residual output layer starts at 0 (= PENN at Phase II)
+  use_tuned: true                 # apply params/tuned_steering/<model>.yaml when a study found one
   schedules:
     physics_encoded:              # PENN, PERNN
       - name: perception          # Phase I: learning block on D1, MAE on the heuristic labels
@@ -607,6 +613,58 @@ train_steering:
           steer: {kind: mse, mask: phase2_rows}
         early_stopping: {monitor: val/steer_mae, patience: 8}
         loss_threshold: 0.01
+
+# --- steering tuning (docs/tuning.md): one study per model, best trial -> params/tuned_steering/
+tune_steering:                    # what the tune_steering@<model> stages search
+  n_trials: 0                     # finished trials per model; 0 = no tuning (quick); the paper
+                                  # profile sets 30. On in the quick profile (stride 10, at most
+                                  # 15 epochs per phase): dvc exp run -S tune_steering.n_trials=10
+  metric: val/steer_mae           # the objective, on the validation tracks only
+  direction: minimize
+  seed: 0                         # sampler seed
+  trial_seed: 0                   # training seed inside trials; train_steering then uses all seeds
+  timeout_s: null                 # per study
+  enqueue_default: true           # trial 0 = the configuration above
+  sampler: {kind: tpe, n_startup_trials: 8, multivariate: true}
+  pruner: {kind: median, n_startup_trials: 5, n_warmup_steps: 3}    # per epoch of the last phase
+  spaces:                         # per schedule: physics_encoded (PENN, PERNN), pinn, fcnn
+    physics_encoded:              # targets: model.<steering_models entry key>,
+                                  # train.<train_steering key>, phase.<phase name>.<key>
+      lr: {type: float, low: 3.0e-4, high: 1.0e-2, log: true, targets: [train.lr]}
+      batch_size: {type: categorical, choices: [256, 512, 1024, 2048], targets: [train.batch_size]}
+      encoder:                    # [32, 16, 8]: width 32, depth 3
+        {type: layers, width: [8, 128], depth: [1, 5], shrink: 0.5, targets: [model.net.encoder.hidden]}
+      heads:                      # depth 0: a linear head (the paper's)
+        type: layers
+        width: [4, 32]
+        depth: [0, 2]
+        shrink: 0.5
+        targets: [model.net.heads.theta.block.hidden, model.net.heads.lookahead.block.hidden]
+      residual:                   # PERNN only (PENN has no residual); [32, 16, 8, 4]
+        type: layers
+        width: [8, 128]
+        depth: [1, 5]
+        shrink: 0.5
+        targets: [model.net.residual.block.hidden]
+        optional: true
+      perception_epochs: {type: int, low: 10, high: 100, step: 10, targets: [phase.perception.epochs]}
+      patience:
+        {type: int, low: 4, high: 20, targets: [phase.end_to_end.early_stopping.patience]}
+    pinn:                         # FCNN-small + the pure-pursuit loss term
+      lr: {type: float, low: 3.0e-4, high: 1.0e-2, log: true, targets: [train.lr]}
+      batch_size: {type: categorical, choices: [256, 512, 1024, 2048], targets: [train.batch_size]}
+      encoder:                    # [64, 32, 16, 8]: width 64, depth 4
+        {type: layers, width: [16, 256], depth: [2, 6], shrink: 0.5, targets: [model.net.encoder.hidden]}
+      physics_weight:             # weight of the pure-pursuit term on empty-road rows
+        {type: float, low: 0.01, high: 10.0, log: true, targets: [phase.fit.losses.physics.weight]}
+      patience: {type: int, low: 4, high: 20, targets: [phase.fit.early_stopping.patience]}
+    fcnn:                         # one space for the three sizes (each keeps its training set):
+                                  # small [64..8] = 64 x 4, medium 256 x 6, large 1024 x 8
+      lr: {type: float, low: 3.0e-4, high: 1.0e-2, log: true, targets: [train.lr]}
+      batch_size: {type: categorical, choices: [256, 512, 1024, 2048], targets: [train.batch_size]}
+      encoder:
+        {type: layers, width: [16, 1024], depth: [2, 8], shrink: 0.5, targets: [model.net.encoder.hidden]}
+      patience: {type: int, low: 4, high: 20, targets: [phase.fit.early_stopping.patience]}
 
 steering_metrics:                 # definitions shared by split, evaluation and report
   tick_s: 0.02                    # nominal robot tick (TORCS alternates 20 and 22 ms)

@@ -1,4 +1,5 @@
-"""train_steering: train one steering model for every seed (phased trainer, MLflow)."""
+"""train_steering: train one steering model for every seed (phased trainer, MLflow); the
+tuned configuration applies when ``train_steering.use_tuned`` and the tune stage found one."""
 
 from __future__ import annotations
 
@@ -19,8 +20,11 @@ def main(
     out: Annotated[Path, typer.Option(help="model folder: seed_<k>/ model.pt, policy.npz")],
     metrics: Annotated[Path, typer.Option(help="training summaries (JSON, a DVC metric)")],
     curves: Annotated[Path, typer.Option(help="learning curves, one CSV per seed (dvc plots)")],
+    tuned: Annotated[
+        Path | None, typer.Option(help="the tune stage's best configuration (tuned file)")
+    ] = None,
 ) -> None:
-    run_train(None, model, None, data, split, out, metrics, curves)
+    run_train(None, model, None, data, split, out, metrics, curves, tuned)
 
 
 if __name__ == "__main__":

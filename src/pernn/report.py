@@ -1,15 +1,17 @@
 """Report tables shared by the case studies: ours (mean ± sd over seeds) beside the paper's.
 
 A :class:`Table` holds rows of cells; it renders to Markdown (for ``reports/*.md``), CSV (raw
-numbers: one column per statistic) and LaTeX (booktabs).
+numbers: one column per statistic) and LaTeX (booktabs). :func:`configuration_frame` lists
+which configuration (tuned or default) each model was trained at.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -169,3 +171,56 @@ def seeds_stats(per_seed: Sequence[Mapping[str, float]]) -> dict[str, dict[str, 
         mean, sd = mean_sd([m[k] for m in per_seed if k in m])
         out[k] = {"mean": mean, "sd": sd}
     return out
+
+
+def config_label(config: Mapping[str, Any] | None) -> str:
+    """``tuned`` when a model was trained at its tuned configuration (the train stage's
+    ``config`` block), else ``default``."""
+    return "tuned" if (config or {}).get("tuned") else "default"
+
+
+def configuration_frame(
+    configs: Mapping[str, Mapping[str, Any]], display: Callable[[str], str]
+) -> pd.DataFrame:
+    """Per model (``configs``: model -> the train stage's ``config`` block): the configuration
+    trained (tuned or default) and its study (trials, the validation objective of the default
+    configuration and of the best trial, at the trial seed), and the tuned parameters."""
+    rows = []
+    for m, c in configs.items():
+        params = c.get("params") or {}
+        rows.append(
+            {
+                "model": display(m),
+                "config": config_label(c),
+                "study": c.get("study") or "–",
+                "trials (complete/pruned/failed)": (
+                    f"{c.get('n_complete', 0)}/{c.get('n_pruned', 0)}/{c.get('n_failed', 0)}"
+                    if c.get("study")
+                    else "–"
+                ),
+                "val default": c.get("default_value"),
+                "val best": c.get("best_value"),
+                "best trial": None if c.get("best_trial") is None else str(c["best_trial"]),
+                "tuned parameters": ", ".join(f"{k}={_short(v)}" for k, v in params.items())
+                if c.get("tuned")
+                else (c.get("reason") or ""),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _short(v: Any) -> str:
+    return fmt(v) if isinstance(v, float) else str(v)
+
+
+def configuration_table(frame: pd.DataFrame) -> str:
+    """:func:`configuration_frame` as Markdown."""
+    head = list(frame.columns)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rec in frame.to_dict("records"):
+        cells = [
+            fmt(v) if isinstance(v, float) else ("–" if v is None else str(v))
+            for v in rec.values()
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -21,7 +21,8 @@ import pandas as pd
 
 from pernn import io
 from pernn.nee import paper
-from pernn.report import Column, Table, fmt, fmt_mean_sd
+from pernn.report import Column, Table, config_label, configuration_table, fmt, fmt_mean_sd
+from pernn.report import configuration_frame as report_configuration_frame
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +69,7 @@ class Inputs:
 
     def config_label(self, model: str) -> str:
         """``tuned`` when the model was trained at its tuned configuration, else ``default``."""
-        return "tuned" if self.configs.get(model, {}).get("tuned") else "default"
+        return config_label(self.configs.get(model))
 
 
 def load_inputs(models: Sequence[str], metrics_root: Path, gaps_path: Path) -> Inputs:
@@ -187,48 +188,10 @@ def gap_table(inp: Inputs, cfg: ReportNeeConfig, metric: str = "mae") -> Table:
 
 
 def configuration_frame(inp: Inputs, cfg: ReportNeeConfig) -> pd.DataFrame:
-    """Per model: the configuration trained (tuned or default) and its study (trials, the
-    validation objective of the default configuration and of the best trial, at the trial
-    seed), and the tuned parameters."""
-    rows = []
-    for m in inp.summaries:
-        c = inp.configs.get(m, {})
-        params = c.get("params") or {}
-        rows.append(
-            {
-                "model": name(m, cfg),
-                "config": inp.config_label(m),
-                "study": c.get("study") or "–",
-                "trials (complete/pruned/failed)": (
-                    f"{c.get('n_complete', 0)}/{c.get('n_pruned', 0)}/{c.get('n_failed', 0)}"
-                    if c.get("study")
-                    else "–"
-                ),
-                "val default": c.get("default_value"),
-                "val best": c.get("best_value"),
-                "best trial": None if c.get("best_trial") is None else str(c["best_trial"]),
-                "tuned parameters": ", ".join(f"{k}={_short(v)}" for k, v in params.items())
-                if c.get("tuned")
-                else (c.get("reason") or ""),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def _short(v: Any) -> str:
-    return fmt(v) if isinstance(v, float) else str(v)
-
-
-def configuration_table(frame: pd.DataFrame) -> str:
-    head = list(frame.columns)
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for rec in frame.to_dict("records"):
-        cells = [
-            fmt(v) if isinstance(v, float) else ("–" if v is None else str(v))
-            for v in rec.values()
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    """Per model: the configuration trained and its study (:func:`pernn.report.
+    configuration_frame`)."""
+    configs = {m: inp.configs.get(m, {}) for m in inp.summaries}
+    return report_configuration_frame(configs, lambda m: name(m, cfg))
 
 
 def parameter_table(inp: Inputs, cfg: ReportNeeConfig) -> str:

@@ -68,7 +68,9 @@ def train(
         list[int] | None, typer.Option(help="seeds (default: train_steering.seeds)")
     ] = None,
 ) -> None:
-    """Train one model for each seed into models/steering/<model>/ (tracked in MLflow)."""
+    """Train one model for each seed into models/steering/<model>/ (tracked in MLflow);
+    applies params/tuned_steering/<model>.yaml when it holds a tuned configuration
+    (train_steering.use_tuned)."""
     from pernn.steering.stages import run_train
 
     result = run_train(
@@ -80,6 +82,7 @@ def train(
         Path("models/steering") / model,
         METRICS / "train" / f"{model}.json",
         METRICS / "curves" / model,
+        Path("params/tuned_steering") / f"{model}.yaml",
     )
     for k, s in result["seeds"].items():
         mae = s["val"].get("steer_mae", float("nan"))

@@ -1,8 +1,8 @@
 """Typed params of the steering case study: one section per stage (``ingest_torcs``,
 ``validate_torcs``, ``clean_torcs``, ``split_steering``, ``train_steering``,
 ``evaluate_steering``, ``report_steering``) plus the shared ``steering_models``,
-``steering_physics`` and ``steering_metrics``. Built strictly by :func:`pernn.config.from_dict`:
-an unknown key is an error naming it."""
+``steering_physics``, ``steering_metrics`` and ``steering_data``. Built strictly by
+:func:`pernn.config.from_dict`: an unknown key is an error naming it."""
 
 from __future__ import annotations
 
@@ -113,6 +113,7 @@ class TrainSteeringConfig:
     threads: int = 2
     export_numpy: bool = True  # also write policy.npz (the live evaluation's fast policy)
     zero_init_residual: bool = True  # residual output layer starts at 0: PERNN = PENN at start
+    use_tuned: bool = True  # apply the tune stage's best configuration (when it found one)
 
     def train_config(self, schedule: str) -> TrainConfig:
         if schedule not in self.schedules:
@@ -137,6 +138,16 @@ class TrainSteeringConfig:
             scheduler=self.scheduler,
             threads=self.threads,
         )
+
+
+@dataclass(frozen=True)
+class SteeringDataConfig:
+    """Where the split_steering outputs are, for the code that finds them through params (the
+    tune stage's trials, in worker processes too); the train and evaluate stages get the same
+    paths on their command lines."""
+
+    processed_dir: Path = Path("data/processed/steering")  # train/val/test.parquet
+    split_report: Path = Path("metrics/steering/data/split.json")  # tracks of each train set
 
 
 @dataclass(frozen=True)
@@ -205,6 +216,51 @@ def load_models(params: Mapping[str, Any] | None = None) -> dict[str, SteeringEn
         name: from_dict(SteeringEntry, entry, where=f"steering_models.{name}")
         for name, entry in raw.items()
     }
+
+
+# Keys of train_steering that are not one model's training configuration (never tuned).
+_NOT_TUNABLE = ("models", "seeds", "schedules", "use_tuned", "export_numpy")
+
+
+def config_tree(params: Mapping[str, Any], model: str) -> dict[str, Any]:
+    """What tuning may change for ``model``, as plain data with three roots: ``model`` (its
+    resolved steering_models entry), ``train`` (train_steering settings such as ``lr``,
+    ``batch_size``) and ``phase`` (its schedule's phases by name)."""
+    raw = expand_variants(get_section(params, "steering_models"), where="steering_models")
+    if model not in raw:
+        raise ConfigError(f"params.yaml: steering_models has no {model!r}; have {sorted(raw)}")
+    entry = raw[model]
+    train = get_section(params, "train_steering")
+    schedule = entry.get("schedule")
+    phases = (train.get("schedules") or {}).get(schedule)
+    if phases is None:
+        raise ConfigError(f"params.yaml: train_steering.schedules has no {schedule!r} ({model})")
+    return {
+        "model": entry,
+        "train": {k: v for k, v in train.items() if k not in _NOT_TUNABLE},
+        "phase": {str(ph["name"]): ph for ph in phases},
+    }
+
+
+def configured(
+    params: Mapping[str, Any], model: str, overrides: Mapping[str, Any]
+) -> tuple[SteeringEntry, TrainSteeringConfig]:
+    """``model``'s entry and training configuration with ``overrides`` (dotted keys of
+    :func:`config_tree`, e.g. from the tuned file) applied."""
+    from pernn.tune.overrides import apply_overrides
+
+    tree = apply_overrides(config_tree(params, model), overrides)
+    entry = from_dict(SteeringEntry, tree["model"], where=f"steering_models.{model} (tuned)")
+    train = dict(get_section(params, "train_steering"))
+    train.update(tree["train"])
+    train["schedules"] = {**train["schedules"], entry.schedule: list(tree["phase"].values())}
+    return entry, from_dict(TrainSteeringConfig, train, where="train_steering (tuned)")
+
+
+def load_data_config(params: Mapping[str, Any]) -> SteeringDataConfig:
+    """Section ``steering_data`` (the defaults when absent)."""
+    raw = params.get("steering_data") or {}
+    return from_dict(SteeringDataConfig, raw, where="steering_data")
 
 
 def load(name: str, cls: type[Any], params: Mapping[str, Any] | None = None) -> Any:

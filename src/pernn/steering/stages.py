@@ -7,8 +7,9 @@ import logging
 import os
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -21,6 +22,9 @@ from pernn.steering import config as scfg
 from pernn.steering.car import car_geometry
 from pernn.torcs.config import TorcsConfig
 from pernn.tracking import Run, Tracker, TrackingConfig, file_digest, git_commit
+
+if TYPE_CHECKING:
+    from pernn.steering.data import SteeringSplit
 
 log = logging.getLogger(__name__)
 
@@ -155,29 +159,52 @@ def data_version(processed_dir: Path) -> str:
     return file_digest(*(Path(processed_dir) / f"{s}.parquet" for s in ("train", "val")))
 
 
-def run_train(
-    params: Mapping[str, Any] | None,
-    model: str,
-    seeds: Sequence[int] | None,
-    processed_dir: Path,
-    split_report: Path,
-    out_dir: Path,
-    metrics_path: Path,
-    curves: Path | None = None,
-) -> dict[str, Any]:
-    """Train one model for each seed (stage ``train_steering@<model>``) into
-    ``out_dir/seed_<k>/``; the per-seed summaries go to ``metrics_path`` and, with
-    ``curves``, each seed's learning curve to ``curves/seed_<k>.csv`` (``dvc plots``)."""
-    from pernn.steering.data import read_split, stride_rows, to_split
-    from pernn.steering.train import TrainContext, train_one
+def tuned_configuration(
+    params: Mapping[str, Any], model: str, tuned_path: Path | None
+) -> tuple[scfg.SteeringEntry, scfg.TrainSteeringConfig, dict[str, Any]]:
+    """The entry and training configuration ``train_steering@<model>`` uses: params.yaml, with
+    the tune stage's best configuration applied when ``train_steering.use_tuned`` is true and
+    the tuned file says a study found one. The third value describes the choice (for the
+    metrics, the report and the MLflow tags)."""
+    from pernn.tune.overrides import tuned_choice
 
-    params = _params(params)
-    split_cfg: scfg.SplitConfig = scfg.load("split_steering", scfg.SplitConfig, params)
     train_cfg: scfg.TrainSteeringConfig = scfg.load(
         "train_steering", scfg.TrainSteeringConfig, params
     )
-    seeds = list(train_cfg.seeds if seeds is None else seeds)
     entry = _entry(params, model)
+    tuned, info = tuned_choice(tuned_path, "steering", model, train_cfg.use_tuned)
+    if tuned is not None:
+        entry, train_cfg = scfg.configured(params, model, tuned.overrides)
+        log.info("%s: tuned configuration of %s (trial %s)", model, tuned.study, tuned.best_trial)
+    return entry, train_cfg, info
+
+
+@dataclass
+class TrainingData:
+    """What one model trains on: its training set's tracks and the validation tracks, every
+    ``train_steering.stride``-th tick, as tensors (the test split is never read here)."""
+
+    train: SteeringSplit
+    val: SteeringSplit
+    tracks: list[str]
+    features: list[str]
+    physics: dict[str, dict[str, Any]]
+    car: dict[str, Any]
+
+
+def training_data(
+    params: Mapping[str, Any],
+    model: str,
+    entry: scfg.SteeringEntry,
+    train_cfg: scfg.TrainSteeringConfig,
+    processed_dir: Path,
+    split_report: Path,
+) -> TrainingData:
+    """The train and validation splits of ``model`` (used by the train stage and the tune
+    stage's trials alike)."""
+    from pernn.steering.data import read_split, stride_rows, to_split
+
+    split_cfg: scfg.SplitConfig = scfg.load("split_steering", scfg.SplitConfig, params)
     features = sc.expand_features(split_cfg.features)
     sets = io.read_json(split_report)["train_sets"]
     if entry.train_set not in sets:
@@ -185,7 +212,7 @@ def run_train(
             f"params.yaml: steering_models.{model}.train_set {entry.train_set!r} is not in "
             f"split_steering.train_sets ({sorted(sets)})"
         )
-    tracks = sets[entry.train_set]["tracks"]
+    tracks = list(sets[entry.train_set]["tracks"])
     physics, car = resolve_physics(params)
     stride = train_cfg.stride
     train_df = stride_rows(read_split(processed_dir, "train", features, tracks), stride)
@@ -201,6 +228,35 @@ def run_train(
         len(val),
         stride,
     )
+    return TrainingData(train, val, tracks, list(features), physics, car)
+
+
+def run_train(
+    params: Mapping[str, Any] | None,
+    model: str,
+    seeds: Sequence[int] | None,
+    processed_dir: Path,
+    split_report: Path,
+    out_dir: Path,
+    metrics_path: Path,
+    curves: Path | None = None,
+    tuned_path: Path | None = None,
+) -> dict[str, Any]:
+    """Train one model for each seed (stage ``train_steering@<model>``) into
+    ``out_dir/seed_<k>/``; the per-seed summaries go to ``metrics_path`` and, with
+    ``curves``, each seed's learning curve to ``curves/seed_<k>.csv`` (``dvc plots``). With
+    ``tuned_path`` (the tune stage's output) the tuned configuration may apply (see
+    :func:`tuned_configuration`)."""
+    from pernn.steering.train import TrainContext, train_one
+    from pernn.tune.overrides import choice_tags
+
+    params = _params(params)
+    split_cfg: scfg.SplitConfig = scfg.load("split_steering", scfg.SplitConfig, params)
+    entry, train_cfg, config_info = tuned_configuration(params, model, tuned_path)
+    seeds = list(train_cfg.seeds if seeds is None else seeds)
+    data = training_data(params, model, entry, train_cfg, processed_dir, split_report)
+    train, val, tracks, features = data.train, data.val, data.tracks, data.features
+    physics, car = data.physics, data.car
     import torch
 
     torch.set_num_threads(train_cfg.threads)
@@ -209,6 +265,8 @@ def run_train(
         git_commit=git_commit(),
         dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"train_steering@{model}"),
         car=car,
+        tuned=bool(config_info["tuned"]),
+        extra_tags=choice_tags(config_info),
     )
     tracker = _tracker(params)
     summaries: dict[str, Any] = {}
@@ -252,6 +310,7 @@ def run_train(
         "tracks": tracks,
         "car": car,
         "physics": physics,
+        "config": config_info,
         "seeds": summaries,
     }
     io.write_json(result, metrics_path)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,7 @@ from pernn.steering.config import SteeringEntry, TrainSteeringConfig
 from pernn.steering.data import OUTPUT, SteeringSplit, problem_spec, target_std
 from pernn.steering.policy import export
 from pernn.tracking import Run, Tracker, config_digest
-from pernn.train.loop import FitResult, fit
+from pernn.train.loop import EpochCallback, FitResult, fit
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,8 @@ class TrainContext:
     git_commit: str
     dvc_stage: str = ""
     car: dict[str, Any] = field(default_factory=dict)  # wheelbase and where it came from
+    tuned: bool = False  # trained at the tune stage's best configuration
+    extra_tags: dict[str, str] = field(default_factory=dict)
 
 
 def model_tags(name: str, entry: SteeringEntry, n_tracks: int) -> dict[str, str]:
@@ -66,6 +68,7 @@ def parent_group(
         "phase2_data": train_cfg.phase2_data,
         "stride": train_cfg.stride,
         "data": ctx.data_version,
+        "tuned": ctx.tuned,
     }
     return config_digest(cfg)
 
@@ -97,8 +100,10 @@ def train_seed(
     seed: int,
     out_dir: Path,
     run: Run,
+    callbacks: Sequence[EpochCallback] = (),
 ) -> dict[str, Any]:
-    """Build, train (phases from the entry's schedule) and save one network into ``out_dir``."""
+    """Build, train (phases from the entry's schedule) and save one network into ``out_dir``;
+    ``callbacks`` get every epoch's metrics (the tuning pruner)."""
     problem = problem_spec(train)
     torch.manual_seed(seed)  # initial weights from the seed too
     model = build_model(entry.net, problem, physics_params)
@@ -108,7 +113,14 @@ def train_seed(
     log.info("%s seed %d: %d parameters %s", name, seed, counts["total"], counts)
     cfg = train_cfg.train_config(entry.schedule)
     result = fit(
-        model, train.tensors, val.tensors, cfg, target_std(problem), seed=seed, output=OUTPUT
+        model,
+        train.tensors,
+        val.tensors,
+        cfg,
+        target_std(problem),
+        seed=seed,
+        output=OUTPUT,
+        callbacks=callbacks,
     )
     run.log_history(result.history)
     meta = {"name": name, "seed": seed, "train_set": entry.train_set}
@@ -144,10 +156,12 @@ def train_one(
     tags = {
         "case_study": CASE_STUDY,
         **model_tags(name, entry, n_tracks),
+        "tuned": str(ctx.tuned).lower(),
         "git_commit": ctx.git_commit,
         "data_version": ctx.data_version,
         "car": ctx.car.get("car", ""),
         "wheelbase_m": ctx.car.get("wheelbase_m", ""),
+        **ctx.extra_tags,
     }
     parent = tracker.parent(name, parent_group(name, entry, train_cfg, ctx), tags)
     t0 = time.perf_counter()

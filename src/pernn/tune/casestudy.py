@@ -24,6 +24,7 @@ from pernn.tune.space import Space, resolve_space
 
 CASE_STUDIES: dict[str, str] = {
     "nee": "pernn.tune.nee:NeeCaseStudy",
+    "steering": "pernn.tune.steering:SteeringCaseStudy",
     "toy": "pernn.tune.toy:ToyCaseStudy",
 }
 

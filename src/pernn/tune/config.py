@@ -23,8 +23,8 @@ class ParamSpec:
     - ``float`` / ``int``: ``low``..``high`` (``log`` scale, optional ``step``)
     - ``categorical``: one of ``choices`` (numbers, strings, booleans)
     - ``layers``: ``d`` hidden layers of widths ``w, w*shrink, w*shrink^2, ...`` (rounded)
-      with ``w`` in ``width`` (log scale) and ``d`` in ``depth``; Optuna sees two parameters,
-      ``<name>.width`` and ``<name>.depth``
+      with ``w`` in ``width`` (log scale) and ``d`` in ``depth`` (``0``: no hidden layer, a
+      linear block); Optuna sees two parameters, ``<name>.width`` and ``<name>.depth``
     """
 
     type: Literal["float", "int", "categorical", "layers"]
@@ -58,8 +58,11 @@ class ParamSpec:
                 raise ConfigError(
                     "a layers parameter needs width: [min, max] and depth: [min, max]"
                 )
-            if not (0 < self.width[0] <= self.width[1] and 0 < self.depth[0] <= self.depth[1]):
-                raise ConfigError("layers: width and depth ranges must be positive, min <= max")
+            if not (0 < self.width[0] <= self.width[1] and 0 <= self.depth[0] <= self.depth[1]):
+                raise ConfigError(
+                    "layers: width range positive, depth range >= 0 (0: no hidden layer), "
+                    "min <= max"
+                )
             if not 0 < self.shrink <= 1:
                 raise ConfigError("layers: shrink must be in (0, 1]")
 

@@ -122,6 +122,34 @@ def write_tuned(tuned: TunedFile, path: str | Path) -> Path:
     return io.write_text(text, path)
 
 
+def tuned_choice(
+    path: Path | None, case_study: str, model: str, use_tuned: bool
+) -> tuple[TunedFile | None, dict[str, Any]]:
+    """What a training stage does with the tune stage's file at ``path``: the tuned file to
+    apply (``None``: train the params.yaml configuration) and a description of the choice
+    (``tuned``, ``reason``, the study summary) for the metrics, the report and MLflow."""
+    info: dict[str, Any] = {"tuned": False, "reason": "no tuned file"}
+    if path is None or not Path(path).exists():
+        return None, info
+    tuned = read_tuned(path)
+    if tuned.model != model or tuned.case_study != case_study:
+        raise ConfigError(
+            f"{path}: is for {tuned.case_study}/{tuned.model}, not {case_study}/{model}"
+        )
+    info = tuned.summary()
+    if not use_tuned:
+        info.update(tuned=False, reason=f"train_{case_study}.use_tuned is false")
+        return None, info
+    return (tuned if tuned.tuned else None), info
+
+
+def choice_tags(info: Mapping[str, Any]) -> dict[str, str]:
+    """MLflow tags of a run trained at a tuned configuration (none for a default one)."""
+    if not info.get("tuned"):
+        return {}
+    return {"tune_study": str(info.get("study")), "tune_trial": str(info.get("best_trial"))}
+
+
 def read_tuned(path: str | Path) -> TunedFile:
     path = Path(path)
     if not path.exists():

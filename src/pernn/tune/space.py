@@ -28,8 +28,8 @@ log = logging.getLogger(__name__)
 def layer_widths(width: int, depth: int, shrink: float = 1.0) -> list[int]:
     """Hidden widths of a ``layers`` parameter.
 
-    >>> layer_widths(16, 2, 0.5), layer_widths(32, 3)
-    ([16, 8], [32, 32, 32])
+    >>> layer_widths(16, 2, 0.5), layer_widths(32, 3), layer_widths(8, 0)
+    ([16, 8], [32, 32, 32], [])
     """
     return [max(1, round(width * shrink**i)) for i in range(depth)]
 
@@ -60,9 +60,11 @@ class Param:
         space (that parameter is then sampled in the default trial)."""
         s, d = self.spec, self.default
         if s.type == "layers":
+            assert s.width is not None and s.depth is not None
+            if isinstance(d, list | tuple) and not d and s.depth[0] == 0:
+                return {f"{self.name}.width": s.width[0], f"{self.name}.depth": 0}  # linear
             if not isinstance(d, list | tuple) or not d:
                 return {}
-            assert s.width is not None and s.depth is not None
             w, n = int(d[0]), len(d)
             if list(d) != layer_widths(w, n, s.shrink):
                 return {}

@@ -1,0 +1,122 @@
+"""The steering case study behind the tuning interface.
+
+A trial trains one configuration for ``tune_steering.trial_seed`` exactly as
+``train_steering`` does (same :func:`pernn.steering.stages.training_data` and
+:func:`pernn.steering.train.train_seed`): on the model's own training set of tracks, every
+``train_steering.stride``-th tick, and returns the validation metric (the validation tracks)
+at the epoch the last phase restores. The test split is never loaded. The pruner gets one
+report per epoch of the schedule's last phase (``end_to_end`` for PENN and PERNN, ``fit`` for
+the FCNNs and the PINN; step = epoch in that phase).
+
+The split's location comes from params ``steering_data`` (workers rebuild the case study from
+params alone).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pernn import io
+from pernn.steering import config as scfg
+from pernn.tune.casestudy import CaseStudy, TrialContext
+
+if TYPE_CHECKING:
+    from pernn.steering.stages import TrainingData
+
+
+class SteeringCaseStudy(CaseStudy):
+    name = "steering"
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        super().__init__(params)
+        self.data_cfg: scfg.SteeringDataConfig = scfg.load_data_config(params)
+        self.entries = scfg.load_models(params)
+        self._data: dict[tuple[str, int, str], TrainingData] = {}
+        self._data_version: str | None = None
+        self._train_sets: dict[str, Any] | None = None
+
+    def models(self) -> tuple[str, ...]:
+        return tuple(self.entries)
+
+    def family(self, model: str) -> str:
+        return self.entries[model].schedule
+
+    def tree(self, model: str) -> dict[str, Any]:
+        return scfg.config_tree(self.params, model)
+
+    def check(self, model: str, overrides: Mapping[str, Any]) -> None:
+        entry, train_cfg = scfg.configured(self.params, model, overrides)
+        train_cfg.train_config(entry.schedule)
+
+    def data_version(self) -> str:
+        if self._data_version is None:
+            from pernn.steering.stages import data_version
+
+            self._data_version = data_version(self.data_cfg.processed_dir)
+        return self._data_version
+
+    def tags(self, model: str) -> dict[str, str]:
+        from pernn.steering.train import model_tags
+
+        entry = self.entries[model]
+        if self._train_sets is None:
+            self._train_sets = io.read_json(self.data_cfg.split_report)["train_sets"]
+        n_tracks = len(self._train_sets.get(entry.train_set, {}).get("tracks", []))
+        return {"case_study": "steering", **model_tags(model, entry, n_tracks)}
+
+    def data(
+        self, model: str, entry: scfg.SteeringEntry, train_cfg: scfg.TrainSteeringConfig
+    ) -> TrainingData:
+        """Train and validation tensors (loaded once per worker and training set)."""
+        key = (entry.train_set, train_cfg.stride, train_cfg.phase2_data)
+        if key not in self._data:
+            from pernn.steering.stages import training_data
+
+            self._data[key] = training_data(
+                self.params,
+                model,
+                entry,
+                train_cfg,
+                self.data_cfg.processed_dir,
+                self.data_cfg.split_report,
+            )
+        return self._data[key]
+
+    def objective(self, model: str, overrides: Mapping[str, Any], ctx: TrialContext) -> float:
+        from pernn.steering.train import train_seed
+
+        entry, train_cfg = scfg.configured(self.params, model, overrides)
+        train_cfg = dataclasses.replace(train_cfg, export_numpy=False)  # no live policy needed
+        data = self.data(model, entry, train_cfg)
+        last = train_cfg.train_config(entry.schedule).phases[-1].name
+        key = self.config.metric.removeprefix("val/")
+
+        def on_epoch(
+            phase: str, epoch: int, global_epoch: int, metrics: Mapping[str, float]
+        ) -> None:
+            if phase == last and self.config.metric in metrics:
+                ctx.report(epoch, metrics[self.config.metric])
+
+        with tempfile.TemporaryDirectory(prefix="pernn-trial-") as tmp:
+            summary = train_seed(
+                model,
+                entry,
+                data.train,
+                data.val,
+                train_cfg,
+                data.physics,
+                ctx.seed,
+                Path(tmp),
+                ctx.run,
+                callbacks=[on_epoch],
+            )
+        if key not in summary["val"]:
+            raise KeyError(
+                f"objective {self.config.metric!r} is not a validation metric of {model}; "
+                f"have {sorted(summary['val'])}"
+            )
+        return float(summary["val"][key])
