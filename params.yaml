@@ -11,7 +11,8 @@ tracking:
 profile: quick
 profiles:
   quick:
-    train_nee.seeds: [0, 1, 2]
+    # NEE: the base values (5 seeds, 12 trials per model: they train in seconds); steering:
+    # no tuning, 3 seeds, short training
     train_steering.seeds: [0, 1, 2]
     train_steering.stride: 10     # every 10th tick (5 Hz) of the training episodes
     train_steering.max_epochs: 15
@@ -19,7 +20,7 @@ profiles:
     evaluate_steering.test_stride: 5
   paper:
     train_nee.seeds: [0, 1, 2, 3, 4]
-    tune_nee.n_trials: 50         # quick keeps the base 0: no tuning
+    tune_nee.n_trials: 50
     tune_steering.n_trials: 30
     train_steering.seeds: [0, 1, 2, 3, 4]
     train_steering.stride: 2
@@ -272,7 +273,7 @@ nee_models:
 
 train_nee:
   models: [pernn, pernn_noskip, penn, penn_noskip, pinn, fcnn, rf, rf_drivers, xgb, xgb_drivers]
-  seeds: [0, 1, 2, 3, 4]          # base value; the active profile sets it (profiles:)
+  seeds: [0, 1, 2, 3, 4]          # 5 seeds in both profiles (seconds per seed)
   batch_size: 256
   lr: 0.001
   weight_decay: 0.0
@@ -333,9 +334,9 @@ tune:                             # how studies run; not a DVC dependency (resul
   poll_s: 1.0
 
 tune_nee:                         # what the tune_nee@<model> stages search
-  n_trials: 0                     # finished (complete + pruned) trials per model; 0 = no tuning
-                                  # (quick); the paper profile sets 50. Tuning on in the quick
-                                  # profile: dvc exp run -S tune_nee.n_trials=20
+  n_trials: 12                    # finished (complete + pruned) trials per model; 0 = no tuning.
+                                  # A short study (~7 min for all models); the paper profile sets
+                                  # 50; in the quick profile: dvc exp run -S tune_nee.n_trials=30
   metric: val/nee_next_mae        # the objective, on the validation split only
   direction: minimize
   seed: 0                         # sampler seed (each worker and each resume draws a derived one)

@@ -57,6 +57,10 @@ def run(
     out_dir: Annotated[
         Path | None, typer.Option(help="tuned files go here (default: params/tuned_<case>)")
     ] = None,
+    metrics_dir: Annotated[
+        Path | None,
+        typer.Option(help="study summaries go here (default: metrics/<case>/tune)"),
+    ] = None,
 ) -> None:
     """Run (or resume) one study per model and write its best configuration."""
     if ctx.invoked_subcommand is not None:
@@ -65,12 +69,13 @@ def run(
 
     case = _case(case_study)
     out_dir = out_dir or Path(f"params/tuned_{case.name}")
+    metrics_dir = metrics_dir or Path(f"metrics/{case.name}/tune")
     for m in model or case.models():
         tuned = tune(
             case,
             m,
             out_dir / f"{m}.yaml",
-            Path(f"metrics/{case.name}/tune/{m}.json"),
+            metrics_dir / f"{m}.json",
             storage=storage,
             workers=workers,
             n_trials=n_trials,

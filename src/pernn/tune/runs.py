@@ -128,7 +128,9 @@ class TrialRuns:
             if math.isfinite(v)
         ]
         if trial.value is not None and math.isfinite(trial.value):
-            metrics.append(Metric(self.metric, float(trial.value), now, 0))
+            # its own key: the per-epoch history already logs ``self.metric`` (steps 0..n), and
+            # MLflow shows a key's value at the highest step, the last epoch, not the best one
+            metrics.append(Metric(f"objective/{self.metric}", float(trial.value), now, 0))
         if trial.datetime_start is not None and trial.datetime_complete is not None:
             seconds = (trial.datetime_complete - trial.datetime_start).total_seconds()
             metrics.append(Metric("trial/seconds", seconds, now, 0))

@@ -134,6 +134,7 @@ def test_steering_study_tunes_on_validation_and_train_applies_the_best(
         if trial.state.name == "COMPLETE":  # the objective: the restored epoch's value
             history = client.get_metric_history(r.info.run_id, "val/steer_mae")
             assert trial.value in [pytest.approx(m.value) for m in history]
+            assert r.data.metrics["objective/val/steer_mae"] == pytest.approx(trial.value)
 
     res = stages.run_train(
         params,

@@ -67,7 +67,7 @@ def test_study_writes_the_best_configuration_and_one_nested_run_per_trial(
         assert tags["optuna.state"] == trial.state.name
         assert r.data.params["lr"] == str(trial.params["lr"])
         if trial.state.name == "COMPLETE":
-            assert r.data.metrics["val/nee_next_mae"] == pytest.approx(trial.value)
+            assert r.data.metrics["objective/val/nee_next_mae"] == pytest.approx(trial.value)
             assert "train/loss" in r.data.metrics  # the trial's per-epoch history
 
 
