@@ -116,7 +116,8 @@ class Table:
             values = [(v, n) for v, n in values if math.isfinite(v)]
             if values:
                 pick = min(values) if c.lower_is_better else max(values)
-                best[c.key] = pick[1]
+                if sum(v == pick[0] for v, _ in values) == 1:  # a tie for best: no bold
+                    best[c.key] = pick[1]
         return best
 
     def latex(self) -> str:
