@@ -45,6 +45,7 @@ class Column:
     title: str
     paper: Mapping[str, float] = field(default_factory=dict)  # row name -> the paper's value
     lower_is_better: bool = True
+    ranked: bool = True  # False: no best value (e.g. a signed mean, where lower means nothing)
 
 
 @dataclass
@@ -109,7 +110,7 @@ class Table:
 
     def _best(self) -> dict[str, str]:
         best: dict[str, str] = {}
-        for c in self.columns:
+        for c in (c for c in self.columns if c.ranked):
             values = [
                 (self._stat(s, c.key)[0], n) for n, s in self.rows if n not in self.not_ranked
             ]

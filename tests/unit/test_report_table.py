@@ -19,3 +19,8 @@ def test_a_tie_for_best_is_not_bold():
     assert "**" not in md
     md = Table([Column("laps", "Laps", lower_is_better=False)], _rows(a=1, b=1, c=0)).markdown()
     assert "**" not in md
+
+
+def test_an_unranked_column_has_no_best():
+    md = Table([Column("jerk", "Jerk", ranked=False)], _rows(a=-0.1, b=0.2)).markdown()
+    assert "**" not in md

@@ -153,7 +153,7 @@ def table2(inp: Inputs, cfg: ReportSteeringConfig, authors_jerk: Mapping[str, An
         Column("test/mae", "Test MAE", paper.column("mae")),
         Column("empty/distance_km", "Distance (km)", km, lower_is_better=False),
         Column("empty/jerk_rad_s3", "Jerk (rad/s³)", paper.column("jerk")),
-        Column("empty/authors_jerk", "Jerk, authors' def."),
+        Column("empty/authors_jerk", "Jerk, authors' def.", ranked=False),  # signed mean
         Column("empty/entropy", "Steering entropy"),
         Column("empty/laps", "Laps", lower_is_better=False),
     ]
