@@ -415,10 +415,12 @@ def write_report(
         "\n## Configurations\n",
         "`tuned`: trained over the seeds at the best configuration of its own Optuna study "
         "(validation split only, `docs/tuning.md`); `default`: the configuration in params.yaml "
-        "(no study ran: `tune_nee.n_trials: 0` in the quick profile, or "
+        "(no study ran: `tune_nee.n_trials: 0`, or "
         "`train_nee.use_tuned: false`). `val default` / `val best` are the study's validation "
         "objective (`tune_nee.metric`, one trial seed) for the params.yaml configuration "
-        "(trial 0) and for the best trial.\n",
+        "(trial 0) and for the best trial; best trial 0 means the study kept the params.yaml "
+        "configuration. The objective is the one-step validation MAE: it does not score "
+        "gap-filling, so a tuned model may fill gaps worse than its default.\n",
         configuration_table(configs),
         "\n## Parameters\n",
         parameter_table(inp, cfg),
