@@ -82,9 +82,10 @@ class Spec:
 
 
 @dataclass(frozen=True)
-class ValidationReport:
+class ChecksReport:
+    """The outcome of a run of checks on one table (any case study's validation stage)."""
+
     source: str
-    site_id: str
     n_rows: int
     checks: list[Check]
     stats: dict[str, Any]
@@ -101,10 +102,14 @@ class ValidationReport:
     def success(self) -> bool:
         return not self.critical_failures
 
+    def _ident(self) -> dict[str, Any]:
+        """Identifying fields that lead the JSON report (a subclass adds its own)."""
+        return {}
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON report (a DVC metric): summary numbers first, then every check by id."""
         return {
-            "site_id": self.site_id,
+            **self._ident(),
             "source": self.source,
             "success": self.success,
             "n_rows": self.n_rows,
@@ -116,6 +121,16 @@ class ValidationReport:
                 c.id: {k: v for k, v in asdict(c).items() if k != "id"} for c in self.checks
             },
         }
+
+
+@dataclass(frozen=True)
+class ValidationReport(ChecksReport):
+    """A flux table's validation: the checks plus the site they ran on."""
+
+    site_id: str = ""
+
+    def _ident(self) -> dict[str, Any]:
+        return {"site_id": self.site_id}
 
 
 # --- structural checks (Python) -------------------------------------------------------------
@@ -417,7 +432,7 @@ def validate_table(
     if all(c.success for c in checks):
         frame = derived_frame(df, step_minutes)
         checks += run_specs(frame, build_specs(df, site_id, cfg, step_minutes), cfg.n_examples)
-    report = ValidationReport(source, site_id, len(df), checks, column_stats(df))
+    report = ValidationReport(source, len(df), checks, column_stats(df), site_id=site_id)
     for c in report.warnings:
         log.warning("%s: %s: %s (%s rows)", source, c.id, c.description, c.unexpected_count)
     return report

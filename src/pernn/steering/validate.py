@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from pernn.errors import DataError
-from pernn.flux.validate import Check, Severity, Spec, run_specs
+from pernn.flux.validate import Check, ChecksReport, Severity, Spec, run_specs
 from pernn.steering import columns as sc
 from pernn.steering.config import ValidateConfig
 
@@ -54,38 +53,8 @@ ID_STRINGS = (sc.SOURCE, sc.SCENARIO, sc.TRACK, sc.CATEGORY, sc.EPISODE_ID)
 REQUIRED = (*sc.ID_COLUMNS, sc.TIME, sc.LAP, *sc.SCR_NAMES)
 
 
-@dataclass(frozen=True)
-class TorcsValidationReport:
-    source: str
-    n_rows: int
-    checks: list[Check]
-    stats: dict[str, Any]
-
-    @property
-    def critical_failures(self) -> list[Check]:
-        return [c for c in self.checks if c.severity == "critical" and not c.success]
-
-    @property
-    def warnings(self) -> list[Check]:
-        return [c for c in self.checks if c.severity == "warning" and not c.success]
-
-    @property
-    def success(self) -> bool:
-        return not self.critical_failures
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "source": self.source,
-            "success": self.success,
-            "n_rows": self.n_rows,
-            "n_checks": len(self.checks),
-            "n_critical_failed": len(self.critical_failures),
-            "n_warnings": len(self.warnings),
-            "stats": self.stats,
-            "checks": {
-                c.id: {k: v for k, v in asdict(c).items() if k != "id"} for c in self.checks
-            },
-        }
+class TorcsValidationReport(ChecksReport):
+    """The TORCS table's validation (the shared report, no extra fields)."""
 
 
 def derived_frame(df: pd.DataFrame) -> pd.DataFrame:
