@@ -86,7 +86,10 @@ def processed_root(tmp_path_factory):
 @pytest.fixture(scope="module")
 def pg():
     if find_bin_dir() is None:
-        pytest.skip("no PostgreSQL server binaries (apt-get install postgresql)")
+        pytest.fail(  # as the torcs tests: a missing server fails, it never passes silently
+            "no PostgreSQL server binaries (`make system` installs postgresql); "
+            "deselect these tests with -m 'not postgres'"
+        )
     with TempPostgres(databases=()) as server:
         yield server
     assert not server.alive()
