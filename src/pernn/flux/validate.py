@@ -34,7 +34,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import pandas as pd
@@ -89,6 +89,7 @@ class ChecksReport:
     n_rows: int
     checks: list[Check]
     stats: dict[str, Any]
+    stage: ClassVar[str] = "validate"  # named in the error a failed critical check raises
 
     @property
     def critical_failures(self) -> list[Check]:
@@ -128,6 +129,7 @@ class ValidationReport(ChecksReport):
     """A flux table's validation: the checks plus the site they ran on."""
 
     site_id: str = ""
+    stage: ClassVar[str] = "validate_flux"
 
     def _ident(self) -> dict[str, Any]:
         return {"site_id": self.site_id}
@@ -438,7 +440,7 @@ def validate_table(
     return report
 
 
-def raise_on_critical(report: ValidationReport, report_md: str | Path | None = None) -> None:
+def raise_on_critical(report: ChecksReport, report_md: str | Path | None = None) -> None:
     """A :class:`DataError` for the first failed critical check (the others are counted)."""
     failed = report.critical_failures
     if not failed:
@@ -451,7 +453,7 @@ def raise_on_critical(report: ValidationReport, report_md: str | Path | None = N
         tail.append(f"see {report_md}")
     raise DataError(
         report.source,
-        f"validate_flux: {first.id} failed",
+        f"{report.stage}: {first.id} failed",
         column=first.column,
         n_rows=first.unexpected_count,
         examples=first.examples or ([first.observed] if first.observed else None),

@@ -34,14 +34,13 @@ from __future__ import annotations
 
 import logging
 import math
-from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 
-from pernn.errors import DataError
 from pernn.flux.validate import Check, ChecksReport, Severity, Spec, run_specs
+from pernn.flux.validate import raise_on_critical as raise_on_critical  # the shared one
 from pernn.steering import columns as sc
 from pernn.steering.config import ValidateConfig
 
@@ -55,6 +54,8 @@ REQUIRED = (*sc.ID_COLUMNS, sc.TIME, sc.LAP, *sc.SCR_NAMES)
 
 class TorcsValidationReport(ChecksReport):
     """The TORCS table's validation (the shared report, no extra fields)."""
+
+    stage: ClassVar[str] = "validate_torcs"
 
 
 def derived_frame(df: pd.DataFrame) -> pd.DataFrame:
@@ -249,26 +250,6 @@ def _name_finders(check: Check, df: pd.DataFrame, n: int) -> Check:
     from dataclasses import replace
 
     return replace(check, column=", ".join(cols), examples=examples)
-
-
-def raise_on_critical(report: TorcsValidationReport, report_md: str | Path | None = None) -> None:
-    failed = report.critical_failures
-    if not failed:
-        return
-    first = failed[0]
-    tail = []
-    if len(failed) > 1:
-        tail.append(f"{len(failed) - 1} more critical check(s) failed")
-    if report_md is not None:
-        tail.append(f"see {report_md}")
-    raise DataError(
-        report.source,
-        f"validate_torcs: {first.id} failed",
-        column=first.column,
-        n_rows=first.unexpected_count,
-        examples=first.examples or ([first.observed] if first.observed else None),
-        expected="; ".join([first.description, *tail]),
-    )
 
 
 def report_markdown(report: TorcsValidationReport) -> str:
