@@ -51,21 +51,44 @@ def _synthetic(n: int = 300, e0: float = 160.0, rb: float = 3.0, sd: float = 0.2
 
 
 def test_fit_rb_e0_matches_scipy_curve_fit() -> None:
+    """Agreement within what the stopping rule promises, not within one CPU's last bits.
+
+    R nls stops when the relative offset |Q1'r| / |Q2'r| <= tol. The Gauss-Newton step still
+    to go then has |R delta| <= tol |Q2'r| = tol * s * sqrt(n - 2), so each estimate is within
+    tol * sqrt(n - 2) of its standard errors of the least-squares optimum (to first order).
+    scipy's Levenberg-Marquardt converges to the same optimum (xtol 1.5e-8, far tighter), so
+    the bound below (a factor 2 for the linearisation) holds on any IEEE float64 machine."""
     t_k, y = _synthetic()
     fit = lt.fit_rb_e0(t_k, y)  # R nls's stopping rule (relative offset <= 1e-5)
-    tight = lt.fit_rb_e0(t_k, y, tol=1e-10)
-    assert fit.converged and tight.converged
+    assert fit.converged, fit.message
     p, cov = curve_fit(
         lambda t, rb, e0: lt.respiration(rb, e0, t), t_k, y, p0=[2.0, 200.0], method="lm"
     )
     se = np.sqrt(np.diag(cov))
-    assert tight.rb == pytest.approx(p[0], rel=1e-8)
-    assert tight.e0_k == pytest.approx(p[1], rel=1e-8)
-    assert fit.e0_k == pytest.approx(p[1], rel=1e-5)
-    assert fit.rb_se == pytest.approx(se[0], rel=1e-4)
-    assert fit.e0_se == pytest.approx(se[1], rel=1e-4)
+    bound = 2.0 * lt.NLS_TOL * math.sqrt(t_k.size - 2)
+    assert abs(fit.rb - p[0]) <= bound * se[0]
+    assert abs(fit.e0_k - p[1]) <= bound * se[1]
+    # standard errors: both from (J'J)^-1 RSS / (n - 2), at points within `bound` se apart
+    assert fit.rb_se == pytest.approx(se[0], rel=1e-3)
+    assert fit.e0_se == pytest.approx(se[1], rel=1e-3)
     assert fit.e0_k == pytest.approx(160.0, rel=0.05)
     assert fit.rb == pytest.approx(3.0, rel=0.05)
+
+
+def test_fit_reports_a_tolerance_it_cannot_reach() -> None:
+    """tol = 0 asks for an exact zero gradient, which rounding never gives: the fit must stop
+    and say why (as R nls does), with NaN estimates, never loop or return a half-converged
+    value as converged. (A tolerance like 1e-10 sits at the edge of float64 and converges on
+    some CPUs and not on others: the test suite does not depend on which.)"""
+    t_k, y = _synthetic()
+    fit = lt.fit_rb_e0(t_k, y, tol=0.0)
+    assert not fit.converged
+    assert fit.message in {
+        "step factor reduced below minFactor",
+        f"no convergence in {lt.NLS_MAX_ITER} iterations",
+    }
+    assert math.isnan(fit.rb) and math.isnan(fit.e0_k)
+    assert fit.iterations <= lt.NLS_MAX_ITER
 
 
 def test_fit_fails_like_nls_on_constant_temperature() -> None:
