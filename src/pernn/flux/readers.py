@@ -12,11 +12,13 @@ Readers do not sort, de-duplicate or regularise anything: that is the job of val
 (which reports it) and clean_flux. They do convert the missing-value code (-9999) to NaN, units
 to the canonical ones, and refuse (with a :class:`~pernn.errors.DataError` naming the file,
 column, rows and examples) empty files, files of another format, missing required columns,
-non-numeric cells and unparseable timestamps.
+non-numeric cells, unparseable timestamps and lines with more or fewer fields than the header
+(truncated or ragged files, see :func:`parse_delimited`).
 """
 
 from __future__ import annotations
 
+import csv
 import datetime as dt
 import io
 import json
@@ -153,20 +155,120 @@ def _lines_until_header(
     return before, "", len(text)
 
 
+WHITESPACE_SEP = r"\s+"  # what sep="whitespace" becomes without a tab in the header
+
+
 def _split_fields(line: str, sep: str) -> list[str]:
-    pattern = sep if sep == r"\s+" else re.escape(sep)
+    pattern = sep if sep == WHITESPACE_SEP else re.escape(sep)
     return [c.strip().strip('"') for c in re.split(pattern, line.strip())]
 
 
-def lines_with_extra_fields(body: str, sep: str, n_fields: int) -> np.ndarray:
-    """0-based indices of the lines of ``body`` with more than ``n_fields`` fields (one
-    trailing separator is allowed)."""
-    bad = [
-        i
-        for i, line in enumerate(body.split("\n"))
-        if (n := line.count(sep)) > n_fields - 1 and not (n == n_fields and line.endswith(sep))
-    ]
-    return np.asarray(bad, dtype=np.int64)
+def _line_bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (offset of its LF, or the end of ``a``) of every line of the bytes ``a``;
+    there is no line after a final LF."""
+    ends = np.flatnonzero(a == ord("\n"))
+    if len(ends) == 0 or ends[-1] != len(a) - 1:
+        ends = np.append(ends, len(a))
+    starts = np.concatenate(([0], ends[:-1] + 1))
+    return starts, ends
+
+
+def _per_line(marks: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """How many of the sorted offsets ``marks`` fall on each line (lines ending at ``ends``)."""
+    return np.diff(np.searchsorted(marks, ends), prepend=0)
+
+
+def field_counts(buf: bytes, sep: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(starts, ends, fields)`` of every line of ``buf`` (LF line ends): byte offsets and the
+    number of fields as pandas' C parser splits the line, quotes not considered. A one-byte
+    ``sep``: separators + 1, 0 for an empty line; :data:`WHITESPACE_SEP`: runs of characters
+    other than blank and tab, 0 for a blank line. Vectorised (numpy on the bytes): 60-80 ms
+    for the 38 MB US-Tw3 file. Other separators (regular expressions, non-ASCII) are split line
+    by line in Python, as pandas' Python engine does."""
+    a = np.frombuffer(buf, dtype=np.uint8)
+    starts, ends = _line_bounds(a)
+    if sep == WHITESPACE_SEP:
+        text = (a != ord(" ")) & (a != ord("\t")) & (a != ord("\n"))
+        first = text.copy()
+        first[1:] &= ~text[:-1]  # the first byte of each field
+        return starts, ends, _per_line(np.flatnonzero(first), ends)
+    if len(sep) == 1 and sep.isascii():
+        fields = _per_line(np.flatnonzero(a == ord(sep)), ends) + 1
+        fields[ends == starts] = 0
+        return starts, ends, fields
+    lines = buf.decode("utf-8").split("\n")[: len(starts)]
+    pattern = re.compile(sep if len(sep) > 1 else re.escape(sep))
+    fields = np.array([len(pattern.split(x)) if x.strip() else 0 for x in lines], dtype=np.int64)
+    return starts, ends, fields
+
+
+def _split_data_line(line: str, sep: str) -> list[str]:
+    """One data line split as pandas does, quotes included (for the few lines that need it)."""
+    if sep == WHITESPACE_SEP:
+        return line.split()
+    if len(sep) == 1:
+        return next(csv.reader([line], delimiter=sep)) if '"' in line else line.split(sep)
+    return re.split(sep, line)
+
+
+def ragged_lines(
+    buf: bytes, sep: str, n_fields: int, n_optional: int = 0
+) -> tuple[list[tuple[int, int]], bool]:
+    """Lines of ``buf`` (the data lines, LF line ends) whose number of fields is not the
+    header's ``n_fields``: ``([(0-based line, fields), ...], extra)``.
+
+    Fine, so not listed: blank lines (nothing but blanks and tabs, none of them the separator:
+    pandas skips them); a line with empty fields past the header (trailing separators:
+    ``extra`` is then True, and the parser must be told to drop them); a line without the last
+    ``n_optional`` fields when those header names are empty (a header with trailing
+    separators); a separator inside a quoted field. Fields are counted on the bytes first
+    (:func:`field_counts`); only lines that look wrong are split again in Python."""
+    starts, ends, fields = field_counts(buf, sep)
+    n_min = n_fields - n_optional
+    wrong = (fields > 0) & ((fields < n_min) | (fields > n_fields))
+    extra = False
+    if len(sep) == 1 and sep.isascii():
+        last = np.frombuffer(buf, dtype=np.uint8)[np.maximum(ends - 1, 0)]
+        one_trailing = (fields == n_fields + 1) & (last == ord(sep))  # "...,-9999," is fine
+        extra = bool(one_trailing.any())
+        wrong &= ~one_trailing
+    bad: list[tuple[int, int]] = []
+    for i in np.flatnonzero(wrong):
+        line = buf[starts[i] : ends[i]].decode("utf-8")
+        if not line.strip(" \t") and not (len(sep) == 1 and sep in line):
+            continue  # blank: pandas skips it (a line of blanks and tab separators is a row)
+        cells = _split_data_line(line, sep)
+        if n_min <= len(cells) <= n_fields:
+            continue  # a separator in a quoted field
+        if len(cells) > n_fields and not any(c.strip() for c in cells[n_fields:]):
+            extra = True
+            continue
+        bad.append((int(i), len(cells)))
+    return bad, extra
+
+
+def _ragged_error(
+    path: Path, bad: Sequence[tuple[int, int]], n_fields: int, first_line: int, cut: bool
+) -> DataError:
+    """The error for lines with a wrong number of fields (``first_line``: the file line number
+    of data line 0; ``cut``: the only bad line is the last one, short, without a line end)."""
+    line, count = bad[0]
+    problem = (
+        f"line {first_line + line} has {count} field{'s' if count != 1 else ''}, "
+        f"the header has {n_fields}: "
+    )
+    if cut:
+        problem += "a truncated file? (it is the last line, with no line end)"
+        return DataError(path, problem)
+    problem += "a truncated or ragged file?"
+    if len(bad) == 1:
+        return DataError(path, problem)
+    return DataError(
+        path,
+        problem,
+        n_rows=len(bad),
+        examples=[f"line {first_line + i}: {c} fields" for i, c in bad[:5]],
+    )
 
 
 def parse_delimited(
@@ -182,12 +284,22 @@ def parse_delimited(
     """Split ``text`` into preamble, header (and units line) and a DataFrame of the data rows
     (values as pandas infers them: numbers, or strings where a cell is not a number).
     ``sep="whitespace"``: tabs if the header has one, else any run of blanks. ``usecols``
-    picks the columns to parse from the header (all when None)."""
+    picks the columns to parse from the header (all when None).
+
+    Every data line must have as many fields as the header (:func:`ragged_lines`: empty fields
+    past the header, i.e. trailing separators, and blank lines are fine); otherwise a
+    :class:`DataError` names the file line (1-based, as an editor shows it) and both counts,
+    e.g. ``line 20934 has 12 fields, the header has 50: a truncated or ragged file?``. This is
+    what catches a file cut mid-line (an interrupted download): its last line is short. A cut
+    inside the last field cannot be detected: the line has all its fields and its last number
+    is merely shorter (``2.3`` for ``2.3456``), as is a cut right at a line end; a missing final
+    line end alone is fine. Quoted fields spanning lines are not supported (they read as
+    ragged lines)."""
     preamble, header_line, offset = _lines_until_header(text, comment, skip_lines)
     if not header_line:
         raise DataError(path, "file is empty (no header line)", expected="a header and data rows")
     if sep == "whitespace":
-        sep = "\t" if "\t" in header_line else r"\s+"
+        sep = "\t" if "\t" in header_line else WHITESPACE_SEP
     header = _split_fields(header_line, sep)
     units: dict[str, str] = {}
     if units_line:
@@ -205,24 +317,25 @@ def parse_delimited(
     if dupes:
         raise DataError(path, f"duplicated column names in the header: {dupes}")
     n_before = text.count("\n", 0, offset)  # lines above the first data line
-    if usecols is not None and len(sep) == 1:
-        # pandas drops extra fields silently when usecols is given: check the counts first
-        long_lines = lines_with_extra_fields(body, sep, len(header))
-        if len(long_lines):
-            raise DataError(
-                path,
-                "rows with more fields than the header",
-                n_rows=len(long_lines),
-                examples=[f"line {n_before + i + 1}" for i in long_lines],
-                expected=f"{len(header)} fields per row, separated by {sep!r}",
-            )
+    buf = body.encode("utf-8")  # pandas parses bytes faster than a StringIO
+    # a header ending in a separator names an empty column (one at most: no duplicates)
+    bad, extra = ragged_lines(buf, sep, len(header), n_optional=int(header[-1] == ""))
+    if bad:
+        last = buf.count(b"\n") if not buf.endswith(b"\n") else -1  # the unterminated line
+        cut = len(bad) == 1 and bad[0][0] == last and bad[0][1] < len(header)
+        raise _ragged_error(path, bad, len(header), n_before + 1, cut)
+    columns: list[str] | None = None
+    if usecols is not None:
+        columns = list(dict.fromkeys(usecols(header)))
+    elif extra:  # pandas drops empty fields past the header only when told which to keep
+        columns = header
     try:
         data = pd.read_csv(
-            io.StringIO(body),
+            io.BytesIO(buf),
             sep=sep,
             header=None,
             names=header,
-            usecols=None if usecols is None else list(dict.fromkeys(usecols(header))),
+            usecols=columns,
             index_col=False,
             skip_blank_lines=True,
             keep_default_na=True,

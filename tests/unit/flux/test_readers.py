@@ -1,5 +1,8 @@
 import datetime as dt
 import logging
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -18,8 +21,8 @@ from flux_helpers import (
 
 from pernn import io, schema
 from pernn.errors import DataError
-from pernn.flux.config import IngestConfig
-from pernn.flux.readers import read_flux_file, read_site_meta
+from pernn.flux.config import IngestConfig, SiteConfig
+from pernn.flux.readers import WHITESPACE_SEP, ragged_lines, read_flux_file, read_site_meta
 
 CFG = IngestConfig()
 PST = dt.timezone(dt.timedelta(hours=-8))
@@ -274,7 +277,8 @@ def test_malformed_row_names_the_file_line(tmp_path):
     lines = us_lines()
     lines[9] = lines[9] + ",1,2"
     with pytest.raises(
-        DataError, match=r"rows with more fields than the header \(1 row, e.g. line 10\)"
+        DataError,
+        match=r"bad.csv: line 10 has 21 fields, the header has 19: a truncated or ragged",
     ):
         read_us(write_lines(tmp_path, lines))
 
@@ -324,3 +328,207 @@ def test_non_integer_quality_flags(tmp_path):
 def test_file_not_found(tmp_path):
     with pytest.raises(DataError, match="file not found"):
         read_us(tmp_path / "nope.csv")
+
+
+# --- truncated and ragged files: every delimited reader, through the one parsing path ---------
+@dataclass(frozen=True)
+class Delimited:
+    """A fixture of one format: how to read it and how its lines split."""
+
+    site_id: str
+    config: Callable[[], SiteConfig]
+    data: Callable[[], bytes]
+    sep: str | None  # None: runs of blanks
+    first_data_line: int  # 0-based, after the header (and the units line)
+
+
+DELIMITED = {
+    "ameriflux_base": Delimited("US-Tw3", site, US_SLICE.read_bytes, ",", 4),
+    "fluxnet2015": Delimited("US-Tw3", lambda: site("fluxnet2015"), FLUXNET.read_bytes, ",", 1),
+    "europe_fluxdata": Delimited(
+        "FR-Hes", lambda: site("europe_fluxdata", FR_META), FR_SLICE.read_bytes, ",", 1
+    ),
+    "reddyproc": Delimited("US-Tw3", lambda: site("reddyproc"), REDDYPROC_CR.read_bytes, "\t", 2),
+    "reddyproc_blanks": Delimited(  # no tab in the header: fields are split at runs of blanks
+        "US-Tw3",
+        lambda: site("reddyproc"),
+        lambda: REDDYPROC_CR.read_bytes().replace(b"\t", b"   "),
+        None,
+        2,
+    ),
+    "generic_csv": Delimited("US-Tw3", generic_site, GENERIC.read_bytes, ";", 1),
+}
+
+
+def read_as(fmt, path):
+    d = DELIMITED[fmt]
+    return read_flux_file(path, d.site_id, d.config(), CFG)
+
+
+def lines_with_eol(fmt):
+    """The fixture as [(line, its line end)], each line end kept as it is (CR, LF or CRLF)."""
+    parts = re.split(r"(\r\n|\r|\n)", DELIMITED[fmt].data().decode())
+    pairs = list(zip(parts[0::2], [*parts[1::2], ""], strict=True))
+    return pairs[:-1] if pairs[-1] == ("", "") else pairs
+
+
+def write_pairs(tmp_path, pairs, tail=""):
+    path = tmp_path / "bad.txt"
+    path.write_bytes(("".join(line + eol for line, eol in pairs) + tail).encode())
+    return path
+
+
+def split(fmt, line):
+    sep = DELIMITED[fmt].sep
+    return line.split(sep) if sep else line.split()
+
+
+def joined(fmt, cells):
+    return (DELIMITED[fmt].sep or "   ").join(cells)
+
+
+@pytest.fixture(scope="module")
+def originals(tmp_path_factory):
+    """Each fixture read as it is."""
+    folder = tmp_path_factory.mktemp("originals")
+    tables = {}
+    for fmt, d in DELIMITED.items():
+        path = folder / f"{fmt}.txt"
+        path.write_bytes(d.data())
+        tables[fmt] = read_as(fmt, path)
+    return tables
+
+
+def test_the_blank_separated_variant_reads_like_the_tab_separated_file(originals):
+    pd.testing.assert_frame_equal(originals["reddyproc_blanks"], originals["reddyproc"])
+
+
+@pytest.mark.parametrize("fmt", DELIMITED)
+def test_a_file_cut_mid_line_is_refused_naming_the_line(tmp_path, fmt):
+    pairs = lines_with_eol(fmt)
+    n = len(split(fmt, pairs[DELIMITED[fmt].first_data_line - 1][0]))
+    k = len(pairs) // 2  # 0-based: file line k + 1
+    cells = split(fmt, pairs[k][0])
+    cut = joined(fmt, [*cells[:3], cells[3][:2]])  # inside the 4th field, as a download stops
+    path = write_pairs(tmp_path, pairs[:k], tail=cut)
+    with pytest.raises(DataError) as err:
+        read_as(fmt, path)
+    assert str(err.value) == (
+        f"{path}: line {k + 1} has 4 fields, the header has {n}: "
+        "a truncated file? (it is the last line, with no line end)"
+    )
+
+
+@pytest.mark.parametrize("change", ["extra", "missing"])
+@pytest.mark.parametrize("fmt", DELIMITED)
+def test_a_ragged_line_in_the_middle_is_refused_naming_the_line(tmp_path, fmt, change):
+    pairs = lines_with_eol(fmt)
+    n = len(split(fmt, pairs[DELIMITED[fmt].first_data_line - 1][0]))
+    k = DELIMITED[fmt].first_data_line + 20
+    cells = split(fmt, pairs[k][0])
+    cells = [*cells, "1.5"] if change == "extra" else cells[:-1]
+    pairs[k] = (joined(fmt, cells), pairs[k][1])
+    with pytest.raises(
+        DataError,
+        match=rf"bad.txt: line {k + 1} has {len(cells)} fields, the header has {n}: "
+        r"a truncated or ragged file\?$",
+    ):
+        read_as(fmt, write_pairs(tmp_path, pairs))
+
+
+def test_several_ragged_lines_are_counted_with_examples(tmp_path):
+    pairs = lines_with_eol("ameriflux_base")
+    for k, cells in ((10, "1,2"), (30, None), (600, "")):
+        line, eol = pairs[k]
+        pairs[k] = (line + "," + cells if cells else line.rsplit(",", 2)[0], eol)
+    with pytest.raises(
+        DataError,
+        match=r"line 11 has 21 fields, the header has 19: a truncated or ragged file\? "
+        r"\(3 rows, e.g. line 11: 21 fields, line 31: 17 fields, line 601: 17 fields\)$",
+    ):
+        read_as("ameriflux_base", write_pairs(tmp_path, pairs))
+
+
+@pytest.mark.parametrize("final_eol", [True, False], ids=["final-eol", "no-final-eol"])
+@pytest.mark.parametrize("eol", ["\r", "\r\n", "\n"], ids=["CR", "CRLF", "LF"])
+@pytest.mark.parametrize("fmt", DELIMITED)
+def test_any_line_end_and_no_final_line_end_read_the_same(
+    tmp_path, originals, fmt, eol, final_eol
+):
+    pairs = [(line, eol) for line, _ in lines_with_eol(fmt)]
+    if not final_eol:
+        pairs[-1] = (pairs[-1][0], "")
+    df = read_as(fmt, write_pairs(tmp_path, pairs))
+    pd.testing.assert_frame_equal(df, originals[fmt])
+
+
+@pytest.mark.parametrize("fmt", DELIMITED)
+def test_the_fixture_without_its_final_line_end_reads_the_same(tmp_path, originals, fmt):
+    pairs = lines_with_eol(fmt)  # the fixture's own line ends (AmeriFlux: CRLF and one bare LF)
+    pairs[-1] = (pairs[-1][0], "")
+    pd.testing.assert_frame_equal(read_as(fmt, write_pairs(tmp_path, pairs)), originals[fmt])
+
+
+@pytest.mark.parametrize("fmt", ["ameriflux_base", "reddyproc", "generic_csv"])
+def test_trailing_separators_and_blank_lines_are_not_ragged(tmp_path, originals, fmt):
+    d = DELIMITED[fmt]
+    assert d.sep is not None
+    pairs = lines_with_eol(fmt)
+    for k in range(d.first_data_line, len(pairs), 7):
+        line, eol = pairs[k]
+        pairs[k] = (line + d.sep * (1 if k % 2 else 3), eol)  # empty fields past the header
+    pairs.insert(d.first_data_line + 50, ("  ", pairs[0][1]))
+    pairs.append(("", pairs[0][1]))
+    pd.testing.assert_frame_equal(read_as(fmt, write_pairs(tmp_path, pairs)), originals[fmt])
+
+
+def test_a_header_ending_in_a_separator_is_not_ragged(tmp_path, originals):
+    pairs = lines_with_eol("generic_csv")
+    pairs[0] = (pairs[0][0] + ";", pairs[0][1])  # an empty column name, not in the rows
+    pairs[5] = (pairs[5][0] + ";", pairs[5][1])  # ... or in one row
+    pd.testing.assert_frame_equal(
+        read_as("generic_csv", write_pairs(tmp_path, pairs)), originals["generic_csv"]
+    )
+
+
+def test_a_separator_in_a_quoted_field_is_not_ragged(tmp_path, originals):
+    pairs = lines_with_eol("generic_csv")
+    pairs[0] = (pairs[0][0] + ";note", pairs[0][1])
+    for k in range(1, len(pairs)):
+        pairs[k] = (pairs[k][0] + (';"wet; windy"' if k % 5 == 0 else ";ok"), pairs[k][1])
+    pd.testing.assert_frame_equal(
+        read_as("generic_csv", write_pairs(tmp_path, pairs)), originals["generic_csv"]
+    )
+
+
+def test_a_cut_inside_the_last_field_cannot_be_detected(tmp_path, originals):
+    """The documented limit: the line has all its fields, its last number is just shorter."""
+    pairs = lines_with_eol("ameriflux_base")
+    cells = pairs[-1][0].split(",")
+    cells[-1] = cells[-1][:3]
+    pairs[-1] = (",".join(cells), "")
+    df = read_as("ameriflux_base", write_pairs(tmp_path, pairs))
+    assert len(df) == len(originals["ameriflux_base"])
+
+
+def test_a_line_of_blanks_and_separators_is_ragged_not_blank(tmp_path):
+    pairs = lines_with_eol("reddyproc")
+    pairs.insert(30, (" \t ", "\r"))  # pandas would read it as a row of blanks
+    with pytest.raises(
+        DataError, match=r"line 31 has 2 fields, the header has 12: a truncated or"
+    ):
+        read_as("reddyproc", write_pairs(tmp_path, pairs))
+
+
+@pytest.mark.parametrize(
+    ("sep", "body", "bad", "extra"),
+    [
+        (",", b"1,2,3\n4,5\n\n  \n6,7,8,\n9,10,11,,\n12,13,14,x\n", [(1, 2), (6, 4)], True),
+        (",", b'1,"a,b",3\n4,"c",5,\n', [], True),  # quoted separator; one trailing separator
+        ("\t", b"1\t2\t3\n\t\n \t \n", [(1, 2), (2, 2)], False),  # tabs: fields, not blanks
+        (WHITESPACE_SEP, b"  1  2\t3 \n\t \n4 5\n6 7 8 9", [(2, 2), (3, 4)], False),
+        (r"\s*;\s*", b"1 ; 2;3\n4;5\n", [(1, 2)], False),  # a regular expression: line by line
+    ],
+)
+def test_ragged_lines_counts_fields_as_pandas_splits_them(sep, body, bad, extra):
+    assert ragged_lines(body, sep, 3) == (bad, extra)
