@@ -12,7 +12,9 @@ time. The attempts, in order, stop at the first with at least ``min_values`` don
 
 Tolerances: Tair ±2.5 °C, VPD ±5 hPa, Rg ±50 W m-2 limited to [20, 50] by the value of Rg itself
 (REddyProc). Donors are all observed NEE outside the gap being filled, day and night, in the
-whole record.
+whole record; values filled before are never donors (REddyProc draws on the original data only).
+:func:`mds_fill_missing` runs it over a whole table as ``sMDSGapFill`` does;
+``tests/integration/test_mds_parity.py`` checks it against REddyProc 1.3.3 on US-Tw3 2016.
 """
 
 from __future__ import annotations
@@ -110,3 +112,21 @@ def mds_fill_points(
                 source[k] = f"{kind}±{days}d"
                 break
     return values, source
+
+
+def mds_fill_missing(
+    table: pd.DataFrame, cfg: MDSConfig = MDSConfig()
+) -> tuple[NDArray[np.float64], NDArray[np.object_]]:
+    """Every row of ``table`` with a missing NEE filled by MDS, as REddyProc's ``sMDSGapFill``:
+    the donors are all observed NEE of ``table`` (never a value filled before), so to process a
+    year alone, as REddyProc does, pass only that year's rows. Returns ``NEE_f`` per row (the
+    observation where there is one, else the MDS value; NaN where no attempt found donors) and
+    its source (``observed`` or the attempt, e.g. ``lut3±7d``)."""
+    nee = table[schema.NEE].to_numpy(np.float64)
+    targets = np.flatnonzero(~np.isfinite(nee))
+    values, source = mds_fill_points(table, targets, (0, 0), cfg)
+    filled = nee.copy()
+    filled[targets] = values
+    how = np.full(len(table), "observed", dtype=object)
+    how[targets] = source
+    return filled, how
