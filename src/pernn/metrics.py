@@ -1,6 +1,9 @@
 """Every metric the reports use, defined once.
 
-Point metrics (``y`` observed, ``p`` predicted, over rows where both are finite):
+Point metrics (``y`` observed, ``p`` predicted, over the rows with an observation). A missing
+prediction where there is an observation is an error, never dropped silently: a filler that
+cannot predict everywhere is scored on the same points as its rivals by the caller (e.g.
+:mod:`pernn.nee.scoring`: a declared fallback, or the points every filler covers).
 
 - ``mae`` = mean |p - y|; ``rmse`` = sqrt(mean (p - y)^2); ``bias`` = mean (p - y);
 - ``r2`` = 1 - sum (p - y)^2 / sum (y - mean y)^2 (negative when worse than the mean).
@@ -39,8 +42,25 @@ def _pair(y: ArrayLike, p: ArrayLike) -> tuple[FloatArray, FloatArray]:
     p_arr = np.asarray(p, dtype=np.float64).ravel()
     if y_arr.shape != p_arr.shape:
         raise ValueError(f"observed and predicted differ in length: {y_arr.size} vs {p_arr.size}")
-    ok = np.isfinite(y_arr) & np.isfinite(p_arr)
-    return y_arr[ok], p_arr[ok]
+    observed = np.isfinite(y_arr)
+    missing = observed & ~np.isfinite(p_arr)
+    if missing.any():
+        raise MissingPredictionError(int(missing.sum()), int(observed.sum()))
+    return y_arr[observed], p_arr[observed]
+
+
+class MissingPredictionError(ValueError):
+    """Predictions are missing where observations exist: the metric would be computed on a
+    subset the rivals are not scored on."""
+
+    def __init__(self, n_missing: int, n_observed: int) -> None:
+        super().__init__(
+            f"{n_missing} of {n_observed} observed points have no (finite) prediction: score "
+            "every method on the same points (fill with a declared fallback, or restrict all "
+            "methods to the points every one of them predicts) instead of dropping them"
+        )
+        self.n_missing = n_missing
+        self.n_observed = n_observed
 
 
 def mae(y: ArrayLike, p: ArrayLike) -> float:

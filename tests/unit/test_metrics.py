@@ -19,10 +19,20 @@ def test_point_metrics_by_hand():
     assert mt.r2(Y, P) == pytest.approx(1 - 2.25 / 5)
 
 
-def test_non_finite_rows_are_ignored_and_lengths_must_match():
-    assert mt.mae([1.0, np.nan, 3.0], [2.0, 5.0, np.inf]) == 1.0
+def test_rows_without_an_observation_are_not_scored_and_lengths_must_match():
+    assert mt.mae([1.0, np.nan, 3.0], [2.0, 5.0, 3.0]) == 0.5
     with pytest.raises(ValueError, match="differ in length"):
         mt.mae([1.0], [1.0, 2.0])
+
+
+@pytest.mark.parametrize("fn", [mt.mae, mt.rmse, mt.bias, mt.r2, mt.regression_metrics])
+def test_a_missing_prediction_is_an_error_not_a_dropped_point(fn):
+    """A filler that cannot predict some points must not be scored on the easier rest."""
+    with pytest.raises(mt.MissingPredictionError, match="1 of 3 observed points") as info:
+        fn([1.0, 2.0, 3.0], [1.0, np.nan, 3.0])
+    assert (info.value.n_missing, info.value.n_observed) == (1, 3)
+    with pytest.raises(mt.MissingPredictionError):
+        fn([1.0, 2.0, 3.0], [1.0, 2.0, np.inf])
 
 
 def test_wasserstein_of_shifted_sample_is_the_shift():
