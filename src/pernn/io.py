@@ -79,10 +79,49 @@ def _umask() -> int:
     return mask
 
 
-def write_parquet(df: pd.DataFrame, path: str | Path) -> Path:
-    """Write ``df`` to parquet atomically (index dropped unless it is named)."""
+def round_mantissa(values: np.ndarray, bits: int) -> np.ndarray:
+    """Round floats to ``bits`` significant bits (exact operations only: frexp, a rounding of
+    the scaled mantissa, ldexp), so the result is the same on every IEEE-754 machine.
+
+    >>> float(round_mantissa(np.array([1.0 + 2.0**-30]), 24)[0]) == 1.0
+    True
+    """
+    mant, exp = np.frexp(values)
+    scale = float(2**bits)
+    return np.asarray(np.ldexp(np.round(mant * scale) / scale, exp), dtype=np.float64)
+
+
+def stable(df: pd.DataFrame, precision: Mapping[str, float] | None = None) -> pd.DataFrame:
+    """A copy of ``df`` with every float column rounded to its stated precision: to the quantum
+    in ``precision`` (default :data:`pernn.schema.PRECISION`, e.g. NEE to 1e-4), others to
+    :data:`pernn.schema.STABLE_MANTISSA_BITS` significant bits. Inputs that differ only below
+    that precision (last-bit noise of libm, BLAS or SIMD paths) give identical values, so the
+    written files and their hashes are the same on any machine. NaN stays NaN."""
+    from pernn import schema
+
+    quanta = schema.PRECISION if precision is None else precision
+    out = df.copy()
+    for col in out.columns:
+        if not pd.api.types.is_float_dtype(out[col].dtype):
+            continue
+        values = out[col].to_numpy(np.float64, na_value=np.nan, copy=True)
+        q = quanta.get(str(col))
+        if q is not None:
+            values = np.round(values, round(-math.log10(q)))
+        else:
+            values = round_mantissa(values, schema.STABLE_MANTISSA_BITS)
+        out[col] = pd.Series(values, index=out.index).astype(out[col].dtype)
+    return out
+
+
+def write_parquet(df: pd.DataFrame, path: str | Path, *, stable_floats: bool = False) -> Path:
+    """Write ``df`` to parquet atomically (index dropped unless it is named). With
+    ``stable_floats`` the float columns are first rounded to their stated precision
+    (:func:`stable`): the flux stages write this way so their hashes hold across machines."""
     path = Path(path)
     keep_index = df.index.name is not None or isinstance(df.index, pd.MultiIndex)
+    if stable_floats:
+        df = stable(df)
     with atomic_path(path, suffix=".parquet") as tmp:
         df.to_parquet(tmp, index=keep_index, engine="pyarrow")
     return path
@@ -115,11 +154,25 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def write_json(obj: Any, path: str | Path) -> Path:
-    """Write JSON atomically; numpy scalars become Python numbers, NaN/inf become null."""
+def _round_floats(obj: Any, digits: int) -> Any:
+    if isinstance(obj, dict):
+        return {k: _round_floats(v, digits) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_round_floats(v, digits) for v in obj]
+    if isinstance(obj, float):
+        return float(f"{obj:.{digits}g}")
+    return obj
+
+
+def write_json(obj: Any, path: str | Path, *, float_digits: int | None = None) -> Path:
+    """Write JSON atomically; numpy scalars become Python numbers, NaN/inf become null. With
+    ``float_digits`` every float is written to that many significant digits (stable files)."""
     path = Path(path)
+    data = _jsonable(obj)
+    if float_digits is not None:
+        data = _round_floats(data, float_digits)
     with atomic_path(path, suffix=".json") as tmp:
-        tmp.write_text(json.dumps(_jsonable(obj), indent=2, sort_keys=False) + "\n")
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
     return path
 
 
@@ -147,8 +200,12 @@ def write_yaml(obj: Any, path: str | Path) -> Path:
     return path
 
 
-def write_csv(df: pd.DataFrame, path: str | Path, **kwargs: Any) -> Path:
+def write_csv(
+    df: pd.DataFrame, path: str | Path, *, stable_floats: bool = False, **kwargs: Any
+) -> Path:
     path = Path(path)
+    if stable_floats:
+        df = stable(df)
     with atomic_path(path, suffix=".csv") as tmp:
         df.to_csv(tmp, **kwargs)
     return path

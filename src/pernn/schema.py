@@ -127,6 +127,43 @@ SPLITS: tuple[str, ...] = ("train", "val", "test", "none")
 IN_MODEL_SUBSET = "in_model_subset"  # row used for modelling (valid target, night if asked)
 
 
+# --- stable outputs: the precision the flux stages write each column at (pernn.io.stable) ---
+# A quantum per column, well below what the instruments resolve and far above float64 noise, so
+# that results differing only in the last bits (libm, BLAS and SIMD paths differ between CPUs)
+# give identical files and DVC hashes: a value moves to another quantum only if the noise
+# straddles a rounding boundary, about (noise / quantum) per value, 1e-11 for NEE. Float
+# columns not listed are rounded to STABLE_MANTISSA_BITS significant bits (float32's 24: a
+# chance of about 2e-9 per value and ulp of noise).
+PRECISION: dict[str, float] = {
+    NEE: 1e-4,
+    NEE_NEXT: 1e-4,
+    RECO: 1e-4,
+    GPP: 1e-4,
+    DNEE_DT: 1e-4,
+    RB: 1e-5,
+    E0: 1e-3,  # K
+    TA: 1e-4,
+    TA_NEXT: 1e-4,
+    DTA_DT: 1e-4,
+    SW_IN: 1e-3,
+    SW_IN_POT: 1e-3,
+    VPD: 1e-4,
+    RH: 1e-3,
+    PA: 1e-5,
+    USTAR: 1e-5,
+    H: 1e-3,
+    LE: 1e-3,
+    TAU: 1e-6,
+    TS1: 1e-4,
+    TS2: 1e-4,
+    HOUR_SIN: 1e-9,
+    HOUR_COS: 1e-9,
+    DOY_SIN: 1e-9,
+    DOY_COS: 1e-9,
+}
+STABLE_MANTISSA_BITS = 24  # about 7 significant decimal digits
+
+
 def degc_to_k(t_degc: float) -> float:
     return t_degc + ZERO_CELSIUS_K
 

@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pernn import io
+from pernn import io, schema
 from pernn.errors import DataError
 
 
@@ -61,3 +61,48 @@ def test_outputs_get_normal_permissions_not_mkstemp_0600(tmp_path):
         os.umask(mask)
     assert stat.S_IMODE(p.stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "d").stat().st_mode) == 0o755
+
+
+def test_stable_writers_give_identical_bytes_for_last_bit_noise(tmp_path):
+    """Two computations that differ only in the last bits (another CPU's libm or SIMD path)
+    must write the same file, so DVC hashes hold across machines; a real difference must not
+    be rounded away."""
+    rng = np.random.default_rng(0)
+    base = pd.DataFrame(
+        {
+            schema.NEE: rng.normal(3.0, 2.0, 500),  # stated precision 1e-4
+            schema.E0: rng.uniform(50.0, 300.0, 500),  # 1e-3 K
+            "unlisted_ratio": rng.uniform(-1.0, 1.0, 500),  # 24 significant bits
+            "count": np.arange(500),
+        }
+    )
+    base.loc[7, schema.NEE] = np.nan
+    noisy = base.copy()
+    for col in (schema.NEE, schema.E0, "unlisted_ratio"):
+        noisy[col] = np.nextafter(base[col].to_numpy(), np.inf)  # one ulp up
+    a = io.write_parquet(base, tmp_path / "a.parquet", stable_floats=True)
+    b = io.write_parquet(noisy, tmp_path / "b.parquet", stable_floats=True)
+    assert a.read_bytes() == b.read_bytes()
+    assert (
+        io.write_parquet(base, tmp_path / "c.parquet").read_bytes()
+        != io.write_parquet(noisy, tmp_path / "d.parquet").read_bytes()
+    )  # without rounding the noise shows
+    c = io.write_csv(base, tmp_path / "a.csv", stable_floats=True, index=False)
+    d = io.write_csv(noisy, tmp_path / "b.csv", stable_floats=True, index=False)
+    assert c.read_bytes() == d.read_bytes()
+    back = io.read_parquet(a)
+    assert np.isnan(back.loc[7, schema.NEE]) and back["count"].tolist() == list(range(500))
+    np.testing.assert_allclose(back[schema.NEE], base[schema.NEE], atol=5e-5)
+    np.testing.assert_allclose(back[schema.E0], base[schema.E0], atol=5e-4)
+    np.testing.assert_allclose(back["unlisted_ratio"], base["unlisted_ratio"], rtol=2.0**-24)
+    shifted = base.copy()
+    shifted.loc[0, schema.NEE] += 2e-4  # above the stated precision: a real change
+    e = io.write_parquet(shifted, tmp_path / "e.parquet", stable_floats=True)
+    assert e.read_bytes() != a.read_bytes()
+
+
+def test_stable_json_floats(tmp_path):
+    x = 0.1 + 0.2
+    p = io.write_json({"mean": x, "sd": [x]}, tmp_path / "s.json", float_digits=12)
+    q = io.write_json({"mean": 0.3, "sd": [0.3]}, tmp_path / "t.json", float_digits=12)
+    assert p.read_text() == q.read_text()

@@ -264,8 +264,8 @@ def run_partition(
     df = io.read_parquet(inp)
     site = site_meta_from_attrs(df.attrs, inp)
     result = partition_nee(df, site, cfg, inp)
-    io.write_parquet(result.table, out)
-    io.write_csv(result.windows, windows_out, index=False)
+    io.write_parquet(result.table, out, stable_floats=True)
+    io.write_csv(result.windows, windows_out, index=False, stable_floats=True)
     io.write_json(result.summary, report)
     for name, block in result.summary["blocks"].items():
         log.info(

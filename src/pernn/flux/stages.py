@@ -163,7 +163,7 @@ def targets(cfg: TargetsConfig, inp: Path, out: Path) -> pd.DataFrame:
     log.info(
         "%s: %d of %d rows have a valid target", inp, table[schema.TARGET_VALID].sum(), len(table)
     )
-    io.write_parquet(table, out)
+    io.write_parquet(table, out, stable_floats=True)
     return table
 
 
@@ -171,7 +171,7 @@ def features(cfg: FeaturesConfig, inp: Path, out: Path) -> pd.DataFrame:
     df = io.read_parquet(inp)
     meta = site_meta_from_attrs(df.attrs, inp)
     table = features_mod.add_time_features(df, meta.latitude, cfg)
-    io.write_parquet(table, out)
+    io.write_parquet(table, out, stable_floats=True)
     return table
 
 
@@ -186,10 +186,10 @@ def split(
 ) -> dict[str, Any]:
     df = io.read_parquet(inp)
     table, parts, scaler_map, summary = split_mod.split_tables(df, site.split, cfg, str(inp))
-    io.write_parquet(table, model_table)
+    io.write_parquet(table, model_table, stable_floats=True)
     for name, part in parts.items():
-        io.write_parquet(part, out_dir / f"{name}.parquet")
-    io.write_json(scaler_map, scalers)
+        io.write_parquet(part, out_dir / f"{name}.parquet", stable_floats=True)
+    io.write_json(scaler_map, scalers, float_digits=12)
     io.write_json(summary, report)
     log.info(
         "%s: subset rows train %d, val %d, test %d",
