@@ -72,6 +72,11 @@ class CaseStudy(abc.ABC):
     def data_version(self) -> str:
         """A digest of the training and validation data (part of the study's identity)."""
 
+    def data_source(self) -> str:
+        """Where the data come from in words (e.g. the flux site); recorded in the tuned file so
+        a configuration tuned on one site is never applied to another."""
+        return ""
+
     @abc.abstractmethod
     def tags(self, model: str) -> dict[str, str]:
         """MLflow tags for the model's runs (case study, model, ablation flags)."""

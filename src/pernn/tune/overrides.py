@@ -94,6 +94,8 @@ class TunedFile:
     n_complete: int = 0
     n_pruned: int = 0
     n_failed: int = 0
+    data_source: str = ""  # e.g. the flux site the study trained on ("" if not recorded)
+    data_version: str = ""  # digest of its training and validation data ("" if not recorded)
     params: dict[str, Any] = field(default_factory=dict)  # Optuna parameter names -> values
     overrides: dict[str, Any] = field(default_factory=dict)  # dotted tree keys -> values
 
@@ -123,11 +125,20 @@ def write_tuned(tuned: TunedFile, path: str | Path) -> Path:
 
 
 def tuned_choice(
-    path: Path | None, case_study: str, model: str, use_tuned: bool
+    path: Path | None,
+    case_study: str,
+    model: str,
+    use_tuned: bool,
+    data_source: str | None = None,
+    data_version: str | None = None,
 ) -> tuple[TunedFile | None, dict[str, Any]]:
     """What a training stage does with the tune stage's file at ``path``: the tuned file to
     apply (``None``: train the params.yaml configuration) and a description of the choice
-    (``tuned``, ``reason``, the study summary) for the metrics, the report and MLflow."""
+    (``tuned``, ``reason``, the study summary) for the metrics, the report and MLflow.
+
+    With ``data_source`` / ``data_version`` given, a tuned configuration found on other data
+    (another site, or the same site's data changed since) is refused with a ConfigError, never
+    applied silently; so is a tuned file that does not record them."""
     info: dict[str, Any] = {"tuned": False, "reason": "no tuned file"}
     if path is None or not Path(path).exists():
         return None, info
@@ -140,6 +151,17 @@ def tuned_choice(
     if not use_tuned:
         info.update(tuned=False, reason=f"train_{case_study}.use_tuned is false")
         return None, info
+    if tuned.tuned:
+        for what, want, have in (
+            ("data source", data_source, tuned.data_source),
+            ("data version", data_version, tuned.data_version),
+        ):
+            if want is not None and have != want:
+                raise ConfigError(
+                    f"{path}: tuned on {what} {have or '(not recorded)'!r}, but this run's is "
+                    f"{want!r}: retune (dvc repro tune_{case_study}@{model}) or set "
+                    f"train_{case_study}.use_tuned: false"
+                )
     return (tuned if tuned.tuned else None), info
 
 

@@ -207,6 +207,8 @@ def best_file(case: CaseStudy, model: str, study: optuna.Study) -> TunedFile:
     common: dict[str, Any] = {
         "case_study": case.name,
         "model": model,
+        "data_source": case.data_source(),
+        "data_version": case.data_version(),
         "study": study.study_name,
         "metric": case.config.metric,
         "direction": case.config.direction,
@@ -253,7 +255,12 @@ def tune(
     if budget == 0:
         case.space(model)  # still check the space
         tuned = TunedFile(
-            case.name, model, tuned=False, reason=f"tune_{case.name}.n_trials is 0 (no tuning)"
+            case.name,
+            model,
+            tuned=False,
+            reason=f"tune_{case.name}.n_trials is 0 (no tuning)",
+            data_source=case.data_source(),
+            data_version=case.data_version(),
         )
         _write(tuned, out, metrics_path, {"n_trials": 0, "seconds": time.perf_counter() - t0})
         log.info("%s %s: no tuning (budget 0): wrote %s", case.name, model, out)

@@ -9,7 +9,13 @@ from pernn.errors import ConfigError
 from pernn.nee import config as nc
 from pernn.tune.casestudy import load_case_study
 from pernn.tune.config import ExecutionConfig, ParamSpec, resolve_storage
-from pernn.tune.overrides import TunedFile, apply_overrides, read_tuned, write_tuned
+from pernn.tune.overrides import (
+    TunedFile,
+    apply_overrides,
+    read_tuned,
+    tuned_choice,
+    write_tuned,
+)
 from pernn.tune.space import resolve_space
 
 
@@ -105,3 +111,31 @@ def test_storage_resolution(monkeypatch):
     monkeypatch.setenv("PERNN_OPTUNA_STORAGE", "postgresql://u@127.0.0.1:5/o")
     assert resolve_storage(None, cfg) == "postgresql+psycopg2://u@127.0.0.1:5/o"
     assert resolve_storage("sqlite:////tmp/x.db", cfg) == "sqlite:////tmp/x.db"
+
+
+def test_a_configuration_tuned_on_other_data_is_refused_not_applied(tmp_path):
+    """Tuned on US-Tw3, asked for FR-Hes (or for US-Tw3 data that changed since): refuse."""
+    t = TunedFile(
+        "nee",
+        "pernn",
+        True,
+        study="nee-pernn-1",
+        data_source="US-Tw3",
+        data_version="abc123",
+        overrides={"train.lr": 0.001},
+    )
+    path = write_tuned(t, tmp_path / "pernn.yaml")
+    tuned, info = tuned_choice(path, "nee", "pernn", True, "US-Tw3", "abc123")
+    assert tuned == t and info["tuned"]
+    with pytest.raises(ConfigError, match=r"tuned on data source 'US-Tw3'.*'FR-Hes'.*retune"):
+        tuned_choice(path, "nee", "pernn", True, "FR-Hes", "abc123")
+    with pytest.raises(ConfigError, match=r"data version 'abc123'.*'def456'"):
+        tuned_choice(path, "nee", "pernn", True, "US-Tw3", "def456")
+    # use_tuned: false trains the params.yaml configuration whatever the file says
+    assert tuned_choice(path, "nee", "pernn", False, "FR-Hes", "x")[0] is None
+    # a tuned file that does not say what it was tuned on is refused too
+    legacy = write_tuned(
+        TunedFile("nee", "pernn", True, overrides={"train.lr": 0.001}), tmp_path / "old.yaml"
+    )
+    with pytest.raises(ConfigError, match=r"\(not recorded\)"):
+        tuned_choice(legacy, "nee", "pernn", True, "US-Tw3", "abc123")
