@@ -466,6 +466,8 @@ stages:
     deps:
       - pipelines/gaps_nee.py
       - src/pernn/nee/gaps.py
+      - src/pernn/nee/config.py
+      - src/pernn/nee/stages.py
       - data/processed/flux/${nee_data.site}/model_table.parquet
     params:
       - nee_data.site
@@ -482,7 +484,10 @@ stages:
       deps:
         - pipelines/tune_nee.py
         - src/pernn/tune
-        - src/pernn/nee
+        - src/pernn/nee/config.py   # the modules training runs (not gaps, scoring, report:
+        - src/pernn/nee/data.py     # editing the evaluation does not retrain or retune)
+        - src/pernn/nee/train.py
+        - src/pernn/nee/stages.py
         - src/pernn/nn
         - src/pernn/train
         - src/pernn/baselines/trees.py
@@ -518,7 +523,10 @@ stages:
         --metrics metrics/nee/train/${item}.json --tuned params/tuned_nee/${item}.yaml
       deps:
         - pipelines/train_nee.py
-        - src/pernn/nee
+        - src/pernn/nee/config.py   # the modules training runs (see tune_nee)
+        - src/pernn/nee/data.py
+        - src/pernn/nee/train.py
+        - src/pernn/nee/stages.py
         - src/pernn/nn
         - src/pernn/train
         - src/pernn/tune/overrides.py
@@ -598,6 +606,25 @@ stages:
       - metrics/nee/reference.json:
           cache: false
 
+  score_nee:                      # every filler on the same points; variants chosen on val gaps
+    cmd: >-
+      ${python} pipelines/score_nee.py --results results/nee --train-metrics metrics/nee/train
+      --scores results/nee_scores/scores.csv --metrics metrics/nee/gaps.json
+    deps:
+      - pipelines/score_nee.py
+      - src/pernn/nee/scoring.py
+      - src/pernn/metrics.py
+      - results/nee
+      - metrics/nee/train
+    params:
+      - evaluate_nee.fallback
+      - train_nee.models
+    outs:
+      - results/nee_scores/scores.csv
+    metrics:
+      - metrics/nee/gaps.json:
+          cache: false
+
   report_nee:
     cmd: >-
       ${python} pipelines/report_nee.py --metrics metrics/nee --results results/nee
@@ -611,6 +638,7 @@ stages:
       - metrics/nee/eval
       - metrics/nee/train
       - metrics/nee/reference.json
+      - metrics/nee/gaps.json
       - results/nee
       - models/nee
       - data/processed/nee/gaps.parquet
@@ -660,7 +688,7 @@ plots:
       x_label: hours since the first scored half-hour
       y_label: NEE (µmol m-2 s-1)
       y:
-        reports/nee/trace_1d.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+        reports/nee/trace_1d.csv: [observed, PERNN-met, "PERNN-met (Reco, calibrated)", MDS, "Physics alone (Lloyd-Taylor)", Persistence]
   - nee_gap_1w:
       title: NEE gap-filling, a one-week gap
       template: linear
@@ -668,7 +696,7 @@ plots:
       x_label: hours since the first scored half-hour
       y_label: NEE (µmol m-2 s-1)
       y:
-        reports/nee/trace_1w.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+        reports/nee/trace_1w.csv: [observed, PERNN-met, "PERNN-met (Reco, calibrated)", MDS, "Physics alone (Lloyd-Taylor)", Persistence]
   - nee_gap_1m:
       title: NEE gap-filling, a one-month gap
       template: linear
@@ -676,7 +704,7 @@ plots:
       x_label: hours since the first scored half-hour
       y_label: NEE (µmol m-2 s-1)
       y:
-        reports/nee/trace_1m.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+        reports/nee/trace_1m.csv: [observed, PERNN-met, "PERNN-met (Reco, calibrated)", MDS, "Physics alone (Lloyd-Taylor)", Persistence]
   - nee_gap_1q:
       title: NEE gap-filling, a one-quarter gap
       template: linear
@@ -684,7 +712,7 @@ plots:
       x_label: hours since the first scored half-hour
       y_label: NEE (µmol m-2 s-1)
       y:
-        reports/nee/trace_1q.csv: [observed, PERNN, "PERNN (Reco, calibrated)", MDS, Persistence]
+        reports/nee/trace_1q.csv: [observed, PERNN-met, "PERNN-met (Reco, calibrated)", MDS, "Physics alone (Lloyd-Taylor)", Persistence]
   - reports/nee/learning_curves.png
   - reports/nee/physics_vs_observed.png
   - reports/nee/gap_1w.png

@@ -207,9 +207,15 @@ physics:
 nee_data:
   site: US-Tw3
   processed_dir: data/processed/flux
-  # model inputs besides NEE_t (raw units; each network normalises them with training statistics)
+  # model inputs besides NEE_t (raw units; each network normalises them with training statistics):
+  # the paper's set (Table 3), meteorology plus eddy-covariance fluxes (H, LE, tau, u*)
   features: [ta_degc, sw_in_w_m2, vpd_hpa, rh_pct, ustar_m_s, ts1_degc, ts2_degc, h_w_m2,
              le_w_m2, tau_kg_m_s2, hour_sin, hour_cos, doy_sin, doy_cos]
+  feature_sets:                   # other driver sets an entry picks with `features: <name>`
+    # meteorology only: drivers that exist when NEE does not (the default for gap-filling); no
+    # potential radiation (zero at night for a night-only model), no precipitation in the files
+    met: [ta_degc, sw_in_w_m2, vpd_hpa, rh_pct, pa_kpa, ts1_degc, ts2_degc, hour_sin, hour_cos,
+          doy_sin, doy_cos]
 
 # Every model is an entry; ablations are variants of an entry (`base:` + dotted `set:`), never code.
 nee_models:
@@ -270,9 +276,20 @@ nee_models:
   xgb_drivers:
     base: xgb
     set: {use_nee_t: false, description: XGBoost on drivers only (a real gap-filler)}
+  # the gap-filling models: the same entries on meteorology only (nee_data.feature_sets.met)
+  pernn_met: {base: pernn, set: {features: met, description: PERNN on meteorology only}}
+  pernn_noskip_met: {base: pernn_noskip, set: {features: met, description: PERNN-NoSkip on meteorology only}}
+  pinn_met: {base: pinn, set: {features: met, description: PINN on meteorology only}}
+  fcnn_met: {base: fcnn, set: {features: met, description: FCNN on meteorology only}}
+  rf_drivers_met: {base: rf_drivers, set: {features: met, description: RandomForest on meteorology only}}
+  xgb_drivers_met: {base: xgb_drivers, set: {features: met, description: XGBoost on meteorology only}}
 
 train_nee:
-  models: [pernn, pernn_noskip, penn, penn_noskip, pinn, fcnn, rf, rf_drivers, xgb, xgb_drivers]
+  # Table 3 (the paper's drivers), then the gap-filling models (meteorology only); rf_drivers and
+  # xgb_drivers (the paper's drivers, no NEE_t) stay entries: with the EC fluxes hidden in gaps
+  # they cannot fill, and they are not in the paper's Table 3
+  models: [pernn, pernn_noskip, penn, penn_noskip, pinn, fcnn, rf, xgb,
+           pernn_met, pernn_noskip_met, pinn_met, fcnn_met, rf_drivers_met, xgb_drivers_met]
   seeds: [0, 1, 2, 3, 4]          # 5 seeds in both profiles (seconds per seed)
   batch_size: 256
   lr: 0.001
@@ -412,23 +429,31 @@ tune_nee:                         # what the tune_nee@<model> stages search
       max_depth: {type: int, low: 2, high: 10, targets: [model.params.max_depth]}
       learning_rate: {type: float, low: 0.005, high: 0.2, log: true, targets: [model.params.learning_rate]}
 
-nee_gaps:                         # artificial gaps in the test period (docs/nee.md)
+nee_gaps:                         # artificial gaps (docs/nee.md): val gaps choose variants, test gaps score
   lengths_days: {1d: 1, 1w: 7, 1m: 30, 1q: 91}
-  counts: {1d: 40, 1w: 20, 1m: 6, 1q: 3}
+  counts: {1d: 40, 1w: 20, 1m: 6, 1q: 3}   # per placement (gaps of one length never overlap in it)
+  replicates: 5                   # seeded placements per split: tables give mean ± sd over them
+  splits: [val, test]             # each gap lies wholly inside one split (the site's own split rule)
   seed: 0
   min_observed_fraction: 0.3      # of a gap's night half-hours with observed NEE (the scored points)
 
 evaluate_nee:
   mmd_variant: standardised       # `authors`: gamma 1 on raw NEE (reported too, as test/mmd_authors)
   kl_variant: smoothed            # `authors`: GT-range bins, out-of-range predictions dropped
-  reference_models: [persistence, mds, partition_reco]
+  # reference gap-fillers: lloyd_taylor = the physics alone (yearly E0, rb from the nights either
+  # side of the gap); lloyd_taylor_cal = the calibration step alone (no network)
+  reference_models: [persistence, mds, lloyd_taylor, lloyd_taylor_cal, partition_reco]
+  fallback: mds                   # stands in where a filler cannot predict (equal points, score_nee)
+  # measured by the eddy-covariance system with NEE: missing inside a gap as NEE is
+  hidden_in_gaps: [h_w_m2, le_w_m2, tau_kg_m_s2, ustar_m_s]
   anchor_iterations: 5             # fixed-point steps for a network's own Reco (NEE_t is an input)
-  calibration_days: 7             # reco_cal: rescale Reco by observed/modelled night NEE, week before + after
+  calibration_days: 7             # windows before + after a gap: reco_cal, lloyd_taylor(_cal)
   mds: {}                         # MDS tolerance overrides, e.g. {ta_tol: 2.5, vpd_tol: 5.0}
 
 report_nee:
-  trace_models: [pernn, penn, pinn, fcnn, rf_drivers]   # drawn in the gap-fill trace figures
-  trace_references: [mds, persistence]
+  gap_model: pernn_met            # the physics-encoded gap-filler the findings judge
+  trace_models: [pernn_met, pinn_met, fcnn_met, rf_drivers_met]   # in the gap-fill trace figures
+  trace_references: [mds, lloyd_taylor, persistence]
   trace_seed: 0
 
 collect_torcs:                    # expert demonstrations (stage collect_torcs, docs/torcs.md)

@@ -67,6 +67,23 @@ def evaluate(model: Annotated[str, typer.Option(help="an entry of params nee_mod
 
 @app.command()
 @stage
+def score() -> None:
+    """Score every gap filler on the same points; choose fill variants on validation gaps."""
+    from pernn.nee.stages import run_score
+
+    result = run_score(
+        None,
+        Path("results/nee"),
+        Path("metrics/nee/train"),
+        Path("results/nee_scores/scores.csv"),
+        Path("metrics/nee/gaps.json"),
+    )
+    for model, per_label in result["choices"].items():
+        typer.echo(f"{model}: " + ", ".join(f"{k} {v}" for k, v in per_label.items()))
+
+
+@app.command()
+@stage
 def report() -> None:
     """Write reports/nee.md from the evaluation outputs."""
     from pernn.nee.stages import run_report

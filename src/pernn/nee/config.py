@@ -19,6 +19,19 @@ class NeeDataConfig:
     site: str
     features: tuple[str, ...]  # model inputs besides NEE_t (raw units; normalised in the model)
     processed_dir: Path = Path("data/processed/flux")
+    # other named driver sets a model entry may choose with `features: <name>`
+    feature_sets: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def resolve(self, name: str | None) -> tuple[str, ...]:
+        """The drivers of feature set ``name`` (None: ``features``, the paper's set)."""
+        if name is None:
+            return self.features
+        if name not in self.feature_sets:
+            raise ConfigError(
+                f"params.yaml: nee_data.feature_sets has no {name!r}; "
+                f"have {sorted(self.feature_sets)}"
+            )
+        return self.feature_sets[name]
 
 
 @dataclass(frozen=True)
@@ -27,6 +40,7 @@ class NeuralEntry:
     schedule: str  # key into train_nee.schedules
     kind: Literal["neural"] = "neural"
     description: str = ""
+    features: str | None = None  # a set in nee_data.feature_sets (None: nee_data.features)
 
 
 @dataclass(frozen=True)
@@ -35,6 +49,7 @@ class TreeEntry:
     use_nee_t: bool = True  # False: a drivers-only regression, a real gap-filler
     params: dict[str, Any] = field(default_factory=dict)  # passed to the estimator
     description: str = ""
+    features: str | None = None  # a set in nee_data.feature_sets (None: nee_data.features)
 
 
 ModelEntry = NeuralEntry | TreeEntry
@@ -75,23 +90,33 @@ class TrainNeeConfig:
 
 @dataclass(frozen=True)
 class GapsConfig:
-    """Artificial gaps in the test period (see pernn.nee.gaps)."""
+    """Artificial gaps in the validation and test periods (see pernn.nee.gaps)."""
 
     lengths_days: dict[str, float]  # label -> length, e.g. {"1d": 1, "1w": 7, "1m": 30, ...}
-    counts: dict[str, int]  # label -> how many gaps of that length
+    counts: dict[str, int]  # label -> how many gaps of that length in one placement
+    replicates: int = 5  # seeded placements per split and length (mean ± sd over them)
+    splits: tuple[str, ...] = ("val", "test")  # val: choose fill variants; test: score
     seed: int = 0
     min_observed_fraction: float = 0.3  # of night half-hours in a gap with observed NEE
-    max_tries: int = 10000
+    max_tries: int = 100000  # candidate starts tried per placement and length
 
 
 @dataclass(frozen=True)
 class EvaluateNeeConfig:
     mmd_variant: Literal["standardised", "authors"] = "standardised"
     kl_variant: Literal["smoothed", "authors"] = "smoothed"
-    reference_models: tuple[str, ...] = ("persistence", "mds", "partition_reco")
+    reference_models: tuple[str, ...] = (
+        "persistence",
+        "mds",
+        "lloyd_taylor",
+        "lloyd_taylor_cal",
+        "partition_reco",
+    )
     anchor_iterations: int = 5  # fixed-point steps for the Reco anchor (see pernn.nee.gaps)
-    calibration_days: float = 7.0  # window before a gap for the calibrated Reco (reco_cal)
+    calibration_days: float = 7.0  # windows before and after a gap (reco_cal, lloyd_taylor*)
     mds: dict[str, float] = field(default_factory=dict)  # overrides of MDS tolerances
+    fallback: str = "mds"  # stands in where a filler cannot predict (scoring view `fallback`)
+    hidden_in_gaps: tuple[str, ...] = ()  # drivers that fail with NEE (eddy covariance)
 
 
 def load_models(params: Mapping[str, Any] | None = None) -> dict[str, ModelEntry]:

@@ -46,10 +46,13 @@ def site_dir(cfg: NeeDataConfig) -> Path:
     return cfg.processed_dir / cfg.site
 
 
-def read_split(cfg: NeeDataConfig, split: str) -> pd.DataFrame:
+def read_split(
+    cfg: NeeDataConfig, split: str, features: tuple[str, ...] | None = None
+) -> pd.DataFrame:
     path = site_dir(cfg) / f"{split}.parquet"
     df = io.read_parquet(path)
-    missing = [c for c in (*cfg.features, *REQUIRED, *LABELS.values()) if c not in df.columns]
+    features = cfg.features if features is None else features
+    missing = [c for c in (*features, *REQUIRED, *LABELS.values()) if c not in df.columns]
     if missing:
         raise DataError(path, f"missing columns {missing}", expected="the split_flux output")
     return df
@@ -94,16 +97,22 @@ def to_split(df: pd.DataFrame, features: tuple[str, ...]) -> NeeSplit:
     return NeeSplit(keep, tensors)
 
 
-def load_splits(cfg: NeeDataConfig, splits: tuple[str, ...] = SPLITS) -> dict[str, NeeSplit]:
-    """The usable rows of each split (training never needs to open the test file)."""
+def load_splits(
+    cfg: NeeDataConfig,
+    splits: tuple[str, ...] = SPLITS,
+    features: tuple[str, ...] | None = None,
+) -> dict[str, NeeSplit]:
+    """The usable rows of each split for ``features`` (default ``cfg.features``): rows with
+    every driver, NEE_t, Tair and the target present (training never opens the test file)."""
+    features = cfg.features if features is None else features
     out = {}
     for split in splits:
-        s = to_split(read_split(cfg, split), cfg.features)
+        s = to_split(read_split(cfg, split, features), features)
         if len(s) == 0:
             raise DataError(
                 site_dir(cfg) / f"{split}.parquet",
                 "no usable rows (every row lacks a driver, NEE or the target)",
-                expected=f"rows with {list(cfg.features)} present",
+                expected=f"rows with {list(features)} present",
             )
         out[split] = s
     return out

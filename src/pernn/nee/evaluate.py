@@ -1,8 +1,7 @@
 """Evaluate trained NEE models on the test split: one-step metrics (the paper's Table 3) and
-real gap-filling per gap length. Metric names: ``test/<metric>`` (NEE one step later),
-``test/<var>_mae`` for the intermediates, ``gap_<len>/<metric>`` (roll-out) and
-``gap_reco_<len>/<metric>`` (driver-only respiration estimate) and ``gap_reco_cal_<len>/...``
-(that estimate calibrated on the week before the gap)."""
+the fills of every artificial gap. Metric names: ``test/<metric>`` (NEE one step later) and
+``test/<var>_mae`` for the intermediates. Gap fills are scored, all fillers on the same points,
+by :mod:`pernn.nee.scoring` (stage ``score_nee``)."""
 
 from __future__ import annotations
 
@@ -84,6 +83,9 @@ def one_step(
     return result, frame
 
 
+FILL_MODES = ("rollout", "reco", "reco_cal")
+
+
 def gap_fill(
     predictor: Predictor,
     table: pd.DataFrame,
@@ -91,43 +93,50 @@ def gap_fill(
     features: tuple[str, ...],
     nee_mean: float,
     cfg: EvaluateNeeConfig,
-) -> tuple[dict[str, float], dict[str, pd.DataFrame]]:
-    """Roll-out (and, for models with a respiration estimate, driver-only) gap-filling."""
-    fills = {
-        "rollout": gapfill.fill_gaps(
-            predictor, table, gaps, features, nee_mean, "rollout", cfg.anchor_iterations
+) -> dict[str, pd.DataFrame]:
+    """Roll-out (and, for models with a respiration estimate, driver-only and calibrated Reco)
+    fills of every gap; scored later, with every other filler, by :mod:`pernn.nee.scoring`."""
+    modes = FILL_MODES if predictor.has_reco else FILL_MODES[:1]
+    return {
+        mode: gapfill.fill_gaps(
+            predictor,
+            table,
+            gaps,
+            features,
+            nee_mean,
+            mode,
+            cfg.anchor_iterations,
+            cfg.calibration_days,
+            cfg.hidden_in_gaps,
         )
+        for mode in modes
     }
-    if predictor.has_reco:
-        for mode in ("reco", "reco_cal"):
-            fills[mode] = gapfill.fill_gaps(
-                predictor,
-                table,
-                gaps,
-                features,
-                nee_mean,
-                mode,
-                cfg.anchor_iterations,
-                cfg.calibration_days,
-            )
-    flat: dict[str, float] = {}
-    for mode, filled in fills.items():
-        for label, m in gapfill.gap_metrics(filled, cfg.mmd_variant, cfg.kl_variant).items():
-            prefix = f"gap_{label}" if mode == "rollout" else f"gap_{mode}_{label}"
-            flat.update(metrics.prefixed(m, prefix))
-    return flat, fills
 
 
 def reference_fill(
-    name: str, table: pd.DataFrame, gaps: list[gapfill.GapIndex], cfg: EvaluateNeeConfig
+    name: str,
+    table: pd.DataFrame,
+    gaps: list[gapfill.GapIndex],
+    cfg: EvaluateNeeConfig,
+    rb_base: float | None = None,
 ) -> pd.DataFrame:
+    """A reference filler's fills: ``persistence``, ``mds``, ``lloyd_taylor`` (the physics
+    alone), ``lloyd_taylor_cal`` (the calibration step alone, on Lloyd-Taylor with
+    ``rb_base``) or ``partition_reco``."""
     if name == "persistence":
         return gapfill.fill_persistence(table, gaps)
     if name == "mds":
         return gapfill.fill_mds(table, gaps, MDSConfig(**cfg.mds))  # type: ignore[arg-type]
+    if name == "lloyd_taylor":
+        return gapfill.fill_lloyd_taylor(table, gaps, cfg.calibration_days, "fit")
+    if name == "lloyd_taylor_cal":
+        return gapfill.fill_lloyd_taylor(table, gaps, cfg.calibration_days, "cal", rb_base)
     if name == "partition_reco":
         return gapfill.fill_partition_reco(table, gaps)
-    raise ValueError(f"unknown reference gap-filler {name!r}")
+    raise ValueError(
+        f"unknown reference gap-filler {name!r}: persistence, mds, lloyd_taylor, "
+        "lloyd_taylor_cal or partition_reco"
+    )
 
 
 def reference_one_step(name: str, test: NeeSplit, cfg: EvaluateNeeConfig) -> dict[str, float]:

@@ -37,10 +37,20 @@ DISPLAY = {
     "xgb": "XGB",
     "rf_drivers": "RF (drivers only)",
     "xgb_drivers": "XGB (drivers only)",
+    "pernn_met": "PERNN-met",
+    "pernn_noskip_met": "PERNN-NoSkip-met",
+    "pinn_met": "PINN-met",
+    "fcnn_met": "FCNN-met",
+    "rf_drivers_met": "RF-met",
+    "xgb_drivers_met": "XGB-met",
     "persistence": "Persistence",
     "mds": "MDS",
+    "lloyd_taylor": "Physics alone (Lloyd-Taylor)",
+    "lloyd_taylor_cal": "Calibration alone (Lloyd-Taylor)",
     "partition_reco": "Partitioning Reco†",
 }
+MODE_NAMES = {"": "roll-out", "reco": "Reco, driver-only", "reco_cal": "Reco, calibrated"}
+REFERENCE_ORDER = ("mds", "lloyd_taylor", "lloyd_taylor_cal", "persistence", "partition_reco")
 
 
 @dataclass(frozen=True)
@@ -49,13 +59,22 @@ class ReportNeeConfig:
     trace_references: tuple[str, ...] = ("mds", "persistence")
     trace_seed: int = 0
     display: dict[str, str] = field(default_factory=dict)
+    gap_model: str = "pernn"  # the physics-encoded model the gap-filling findings judge
+    feature_set_names: dict[str, str] = field(default_factory=dict)  # set -> words
 
 
 def name(key: str, cfg: ReportNeeConfig) -> str:
+    """Display name of a model, a reference or a fill variant (``pernn:reco_cal``); a model's
+    chosen variant (``pernn:chosen``) is shown by the model's name alone."""
     base, _, mode = key.partition(":")
     label = cfg.display.get(base, DISPLAY.get(base, base))
     suffix = {"reco": " (Reco, driver-only)", "reco_cal": " (Reco, calibrated)"}
     return label + suffix.get(mode, "")
+
+
+def variant_name(key: str) -> str:
+    """``pernn`` -> ``roll-out``, ``pernn:reco_cal`` -> ``Reco, calibrated``."""
+    return MODE_NAMES.get(key.partition(":")[2], key.partition(":")[2])
 
 
 @dataclass
@@ -66,6 +85,9 @@ class Inputs:
     gap_labels: list[str]
     seeds: list[int]
     configs: dict[str, dict[str, Any]] = field(default_factory=dict)  # model -> train "config"
+    features: dict[str, str] = field(default_factory=dict)  # model -> its driver set's name
+    scores: dict[str, Any] = field(default_factory=dict)  # score_nee's summary and choices
+    gap_counts: dict[str, dict[str, int]] = field(default_factory=dict)  # split -> label -> n
 
     def config_label(self, model: str) -> str:
         """``tuned`` when the model was trained at its tuned configuration, else ``default``."""
@@ -75,7 +97,7 @@ class Inputs:
 def load_inputs(models: Sequence[str], metrics_root: Path, gaps_path: Path) -> Inputs:
     """Read ``metrics_root/eval/<model>.json``, ``metrics_root/train/<model>.json`` and
     ``metrics_root/reference.json`` (the training and evaluation stages' outputs)."""
-    summaries, parameters, seeds, configs = {}, {}, set(), {}
+    summaries, parameters, seeds, configs, features = {}, {}, set(), {}, {}
     for m in models:
         ev = io.read_json(metrics_root / "eval" / f"{m}.json")
         summaries[m] = ev["summary"]
@@ -85,10 +107,38 @@ def load_inputs(models: Sequence[str], metrics_root: Path, gaps_path: Path) -> I
         first = str(min(int(s) for s in train))
         parameters[m] = int(train[first]["parameters"]["total"])
         configs[m] = dict(trained.get("config") or {"tuned": False})
+        features[m] = str(trained.get("features", "paper"))
     gaps = io.read_parquet(gaps_path)
     labels = list(dict.fromkeys(gaps.sort_values("length_days")["label"]))
+    counts = {
+        str(split): {str(k): int(v) for k, v in part["label"].value_counts().items()}
+        for split, part in gaps.groupby("split")
+    }
     reference = io.read_json(metrics_root / "reference.json")
-    return Inputs(summaries, reference, parameters, labels, sorted(seeds), configs)
+    scores = io.read_json(metrics_root / "gaps.json")
+    return Inputs(
+        summaries, reference, parameters, labels, sorted(seeds), configs, features, scores, counts
+    )
+
+
+FEATURE_SET_NAMES = {
+    "paper": "the paper's drivers (meteorology and the eddy-covariance fluxes H, LE, τ, u*, "
+    "which are hidden inside a gap as NEE is: these models mostly cannot fill)",
+    "met": "meteorology only (drivers that exist when NEE does not)",
+}
+
+
+def feature_sets(inp: Inputs) -> list[str]:
+    """The driver sets the models use, the paper's last (gap-filling sets first)."""
+    return sorted(set(inp.features.values()), key=lambda n: (n == "paper", n))
+
+
+def feature_set_name(fs: str, cfg: ReportNeeConfig) -> str:
+    return cfg.feature_set_names.get(fs, FEATURE_SET_NAMES.get(fs, f"feature set {fs!r}"))
+
+
+def models_with(inp: Inputs, feature_set: str) -> list[str]:
+    return [m for m in inp.summaries if inp.features.get(m, "paper") == feature_set]
 
 
 def config_labels(inp: Inputs, cfg: ReportNeeConfig) -> dict[str, str]:
@@ -96,8 +146,7 @@ def config_labels(inp: Inputs, cfg: ReportNeeConfig) -> dict[str, str]:
     a table may have (fill modes included)."""
     out = {}
     for m in inp.summaries:
-        for key in (m, *(f"{m}:{mode}" for mode in FILL_MODES)):
-            out[name(key, cfg)] = inp.config_label(m)
+        out[name(m, cfg)] = inp.config_label(m)
     for r in ("persistence", *inp.reference):
         out[name(r, cfg)] = "–"
     return out
@@ -122,8 +171,8 @@ def table3(inp: Inputs, cfg: ReportNeeConfig, authors_metrics: bool = True) -> T
         Column("test/r2", "R²", ref["r2"], lower_is_better=False),
     ]
     rows: list[tuple[str, Mapping[str, Mapping[str, float]]]] = []
-    for m, stats in inp.summaries.items():
-        rows.append((m, stats))
+    for m in models_with(inp, "paper"):  # the paper's drivers: comparable with its Table 3
+        rows.append((m, inp.summaries[m]))
     if "persistence" in inp.reference:
         rows.append(("persistence", _single(inp.reference["persistence"])))
     table = Table(cols, rows, config=config_labels(inp, cfg))
@@ -143,48 +192,148 @@ def table3_intermediates(inp: Inputs, cfg: ReportNeeConfig) -> Table:
         Column("test/e0_r2", "E0 R²", lower_is_better=False),
         Column("test/rb_r2", "rb R²", lower_is_better=False),
     ]
-    rows = [(name(m, cfg), s) for m, s in inp.summaries.items() if "test/e0_mae" in s]
+    rows = [
+        (name(m, cfg), inp.summaries[m])
+        for m in models_with(inp, "paper")
+        if "test/e0_mae" in inp.summaries[m]
+    ]
     for c in cols:
         c.paper = {name(k, cfg): v for k, v in c.paper.items()}
     return Table(cols, rows, config=config_labels(inp, cfg))
 
 
-FILL_MODES = ("reco", "reco_cal")
+def score_frame(inp: Inputs, part: str = "summary") -> pd.DataFrame:
+    """score_nee's summary (or ``chosen``) records as a frame."""
+    return pd.DataFrame.from_records(inp.scores.get(part, []))
 
 
-def mode_stats(
-    stats: Mapping[str, Mapping[str, float]], mode: str
-) -> dict[str, Mapping[str, float]]:
-    """The ``gap_<mode>_<len>/...`` metrics of one fill mode, renamed ``gap_<len>/...``."""
-    prefix = f"gap_{mode}_"
-    others = [f"gap_{m}_" for m in FILL_MODES if m != mode and m.startswith(mode)]
-    return {
-        "gap_" + k[len(prefix) :]: v
-        for k, v in stats.items()
-        if k.startswith(prefix) and not any(k.startswith(o) for o in others)
-    }
+def _gap_stats(rows: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """``{"<len>/<metric>": {"mean", "sd"}}`` of one filler's summary rows (one split, view)."""
+    out: dict[str, dict[str, float]] = {}
+    for r in rows.to_dict(orient="records"):
+        label = r["label"]
+        for m in ("mae", "rmse", "bias", "r2"):
+            out[f"{label}/{m}"] = {"mean": _num(r.get(m)), "sd": _num(r.get(f"{m}_sd"))}
+            out[f"{label}/{m}_sd_seeds"] = {"mean": _num(r.get(f"{m}_sd_seeds")), "sd": math.nan}
+        out[f"{label}/coverage"] = {"mean": 100.0 * _num(r.get("coverage")), "sd": math.nan}
+        out[f"{label}/n"] = {"mean": _num(r.get("n")), "sd": math.nan}
+    return out
 
 
-def gap_table(inp: Inputs, cfg: ReportNeeConfig, metric: str = "mae") -> Table:
-    """Real gap-filling: one column per gap length."""
-    cols = [
-        Column(
-            f"gap_{label}/{metric}", f"{label} {metric.upper()}", lower_is_better=metric != "r2"
+def _num(v: Any) -> float:
+    return float(v) if v is not None else math.nan
+
+
+def gap_rows(
+    inp: Inputs,
+    cfg: ReportNeeConfig,
+    view: str,
+    split: str = "test",
+    models: Sequence[str] | None = None,
+) -> list[tuple[str, dict[str, dict[str, float]]]]:
+    """One row per model (its chosen variant; ``models``, default all) and per reference."""
+    chosen = score_frame(inp, "chosen")
+    summary = score_frame(inp)
+    rows = []
+    for m in inp.summaries if models is None else models:
+        if chosen.empty:
+            break
+        sel = chosen[(chosen["filler"] == f"{m}:chosen") & (chosen["view"] == view)]
+        if not sel.empty:
+            rows.append((name(m, cfg), _gap_stats(sel)))
+    present = set(summary["filler"]) if not summary.empty else set()
+    for r in (*REFERENCE_ORDER, *sorted(set(inp.reference) - set(REFERENCE_ORDER))):
+        if r in present:
+            sel = summary[
+                (summary["filler"] == r) & (summary["split"] == split) & (summary["view"] == view)
+            ]
+            rows.append((name(r, cfg), _gap_stats(sel)))
+    return rows
+
+
+def gap_table(
+    inp: Inputs,
+    cfg: ReportNeeConfig,
+    view: str = "fallback",
+    metric: str = "mae",
+    models: Sequence[str] | None = None,
+) -> Table:
+    """Test-gap scores on equal points, one column per gap length (and its coverage)."""
+    cols = []
+    for label in inp.gap_labels:
+        cols.append(
+            Column(
+                f"{label}/{metric}", f"{label} {metric.upper()}", lower_is_better=metric != "r2"
+            )
         )
-        for label in inp.gap_labels
-    ]
-    rows: list[tuple[str, Mapping[str, Mapping[str, float]]]] = []
-    for m, stats in inp.summaries.items():
-        rows.append((name(m, cfg), stats))
-        for mode in FILL_MODES:
-            sub = mode_stats(stats, mode)
-            if sub:
-                rows.append((name(f"{m}:{mode}", cfg), sub))
-    for ref_name, values in inp.reference.items():
-        rows.append((name(ref_name, cfg), _single(values)))
+        if view == "fallback":
+            cols.append(Column(f"{label}/coverage", f"{label} own %", ranked=False))
     return Table(
-        cols, rows, not_ranked={name("partition_reco", cfg)}, config=config_labels(inp, cfg)
+        cols, gap_rows(inp, cfg, view, models=models), not_ranked={name("partition_reco", cfg)}
     )
+
+
+def variants_table(inp: Inputs, cfg: ReportNeeConfig, split: str) -> Table:
+    """Every fill variant of every model on ``split`` gaps (fallback view), with coverage."""
+    summary = score_frame(inp)
+    cols = []
+    for label in inp.gap_labels:  # not ranked: a variant table is evidence, not a contest
+        cols.append(Column(f"{label}/mae", f"{label} MAE", ranked=False))
+        cols.append(Column(f"{label}/coverage", f"{label} own %", ranked=False))
+    rows = []
+    if not summary.empty:
+        part = summary[(summary["split"] == split) & (summary["view"] == "fallback")]
+        for m in inp.summaries:
+            for key in sorted(k for k in part["filler"].unique() if k.partition(":")[0] == m):
+                rows.append(
+                    (
+                        f"{name(m, cfg)} [{variant_name(key)}]",
+                        _gap_stats(part[part["filler"] == key]),
+                    )
+                )
+    return Table(cols, rows)
+
+
+def choices_markdown(inp: Inputs, cfg: ReportNeeConfig) -> str:
+    """Each model's fill variant per gap length, chosen on the validation gaps."""
+    choices: Mapping[str, Mapping[str, str]] = inp.scores.get("choices", {})
+    head = ["model", *inp.gap_labels]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in inp.summaries:
+        per = choices.get(m, {})
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    name(m, cfg),
+                    *(variant_name(per[lb]) if lb in per else "–" for lb in inp.gap_labels),
+                ]
+            )
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def points_line(inp: Inputs, view: str) -> str:
+    """Points scored per placement and gap length in ``view`` (the same for every row)."""
+    summary = score_frame(inp)
+    if summary.empty:
+        return ""
+    part = summary[(summary["split"] == "test") & (summary["view"] == view)]
+    per = part.groupby("label")["n"].first().to_dict()
+    total = part.groupby("label")["n_points"].first().to_dict()
+    gaps = inp.gap_counts.get("test", {})
+    reps = part.groupby("label")["replicates"].first().to_dict()
+
+    def count(v: Any) -> str:
+        return f"{round(float(v)):,}" if v is not None and math.isfinite(float(v)) else "–"
+
+    bits = [
+        f"{lb}: {int(reps.get(lb, 0))} placements, {gaps.get(lb, 0)} gaps, "
+        f"{count(per.get(lb))} of {count(total.get(lb))} points per placement"
+        for lb in inp.gap_labels
+    ]
+    return "Scored points: " + "; ".join(bits) + "."
 
 
 def configuration_frame(inp: Inputs, cfg: ReportNeeConfig) -> pd.DataFrame:
@@ -220,24 +369,73 @@ def findings(inp: Inputs, cfg: ReportNeeConfig) -> list[str]:
             f"{fmt(mae['pernn'])} vs {fmt(mae['persistence'])} µmol m-2 s-1 MAE; the one-step "
             "task is close to persistence because NEE_t is an input."
         )
+    out += gap_findings(inp, cfg)
+    return out
+
+
+def _paired(a: Sequence[float], b: Sequence[float]) -> str:
+    """``k of n placements`` where ``a`` has the lower MAE."""
+    pairs = [(x, y) for x, y in zip(a, b, strict=False) if math.isfinite(x) and math.isfinite(y)]
+    wins = sum(x < y for x, y in pairs)
+    return f"lower in {wins} of {len(pairs)} placements"
+
+
+def gap_findings(inp: Inputs, cfg: ReportNeeConfig, model: str | None = None) -> list[str]:
+    """Per gap length (test gaps, fallback view): the best filler, and whether ``model``
+    (default ``report_nee.gap_model``; its chosen variant) beats the physics alone, the
+    calibration alone, MDS and the best tree on the same drivers."""
+    model = model or cfg.gap_model
+    summary, chosen = score_frame(inp), score_frame(inp, "chosen")
+    if summary.empty or chosen.empty:
+        return []
+    same = models_with(inp, inp.features.get(model, "paper"))
+    trees_same = [m for m in same if not inp.parameters.get(m)]
+    test = summary[(summary["split"] == "test") & (summary["view"] == "fallback")]
+    picked = chosen[chosen["view"] == "fallback"]
+    out = []
     for label in inp.gap_labels:
-        key = f"gap_{label}/mae"
-        cands = {m: s[key]["mean"] for m, s in inp.summaries.items() if key in s}
-        for m, s in inp.summaries.items():
-            for mode in FILL_MODES:
-                k2 = f"gap_{mode}_{label}/mae"
-                if k2 in s:
-                    cands[f"{m}:{mode}"] = s[k2]["mean"]
-        for r, v in inp.reference.items():
-            if key in v and r != "partition_reco":
-                cands[r] = v[key]
+        rows: dict[str, dict[str, Any]] = {}
+        for r in picked[picked["label"] == label].to_dict(orient="records"):
+            rows[str(r["filler"]).partition(":")[0]] = r
+        for r in test[test["label"] == label].to_dict(orient="records"):
+            if r["filler"] in inp.reference:
+                rows[str(r["filler"])] = r
+        # the best filler among those that predict at least half of the points themselves
+        cands = {
+            k: _num(r["mae"])
+            for k, r in rows.items()
+            if k != "partition_reco" and _num(r.get("coverage")) >= 0.5
+        }
+        cands = {k: v for k, v in cands.items() if math.isfinite(v)}
         if not cands:
             continue
-        best = min(cands, key=lambda m: cands[m])
-        text = f"Gap {label}: best filler {name(best, cfg)} (MAE {fmt(cands[best])})"
-        for m in ("pernn", "pernn:reco", "pernn:reco_cal", "mds", "persistence"):
-            if m in cands and m != best:
-                text += f"; {name(m, cfg)} {fmt(cands[m])}"
+        best = min(cands, key=lambda k: cands[k])
+        own = 100 * _num(rows[best].get("coverage"))
+        text = (
+            f"Gap {label}: best filler {name(best, cfg)} (MAE {fmt(cands[best])}, "
+            f"{fmt(own)} % own predictions)"
+        )
+        if model in rows:
+            me = rows[model]
+            variant = variant_name(str(me.get("variant", model)))
+            mae = fmt(_num(me["mae"]))
+            own_me = fmt(100 * _num(me.get("coverage")))
+            text += (
+                f". {name(model, cfg)} ({variant}, chosen on validation gaps) {mae} "
+                f"({own_me} % own)"
+            )
+            rivals: list[str] = [
+                r for r in ("lloyd_taylor", "lloyd_taylor_cal", "mds") if r in rows
+            ]
+            trees = [t for t in trees_same if t in rows]
+            if trees:
+                rivals.append(min(trees, key=lambda t: _num(rows[t]["mae"])))
+            for r in rivals:
+                verdict = "beats" if _num(me["mae"]) < _num(rows[r]["mae"]) else "does not beat"
+                text += (
+                    f"; {verdict} {name(r, cfg)} {fmt(_num(rows[r]['mae']))} "
+                    f"({_paired(me['mae_by_replicate'], rows[r]['mae_by_replicate'])})"
+                )
         out.append(text + ".")
     return out
 
@@ -289,23 +487,25 @@ def figures(
         f = results_root / m / f"gapfill_rollout_seed_{seed}.parquet"
         if f.exists():
             fills[m] = io.read_parquet(f)
-        for mode in FILL_MODES:
+        for mode in ("reco", "reco_cal"):
             r = results_root / m / f"gapfill_{mode}_seed_{seed}.parquet"
-            if m == "pernn" and r.exists():
-                fills[f"pernn:{mode}"] = io.read_parquet(r)
+            if m == cfg.gap_model and r.exists():
+                fills[f"{m}:{mode}"] = io.read_parquet(r)
     for ref in cfg.trace_references:
         f = results_root / "reference" / f"gapfill_{ref}.parquet"
         if f.exists():
             fills[ref] = io.read_parquet(f)
     for label in inp.gap_labels:
-        part = gaps[gaps["label"] == label]
-        gap_id = str(part.sort_values("n_scored").iloc[-1]["gap_id"])
+        part = gaps[(gaps["label"] == label) & (gaps["split"] == "test")]
+        if part.empty:
+            continue
+        gap_id = str(part.sort_values(["n_scored", "gap_id"]).iloc[-1]["gap_id"])
         p = out_dir / f"gap_{label}.png"
         trace = _trace_figure(label, fills, gap_id, cfg, p)
         io.write_csv(trace, out_dir / f"trace_{label}.csv", index=False)
         paths[f"gap_{label}"] = p
     paths["learning_curves"] = _learning_curves(inp, models_root, seed, out_dir)
-    phys = _physics_figure(results_root, seed, out_dir)
+    phys = _physics_figure(results_root, seed, out_dir, cfg.gap_model, name(cfg.gap_model, cfg))
     if phys is not None:
         paths["physics"] = phys
     return paths
@@ -331,20 +531,24 @@ def _learning_curves(inp: Inputs, models_root: Path, seed: int, out_dir: Path) -
     return path
 
 
-def _physics_figure(results_root: Path, seed: int, out_dir: Path) -> Path | None:
-    """PERNN's driver-only respiration (Lloyd-Taylor with its own E0 and rb) against observed
-    night NEE: daily means over the test period."""
-    f = results_root / "pernn" / f"gapfill_reco_seed_{seed}.parquet"
+def _physics_figure(
+    results_root: Path, seed: int, out_dir: Path, model: str = "pernn", label: str = "PERNN"
+) -> Path | None:
+    """A physics-encoded model's driver-only respiration (Lloyd-Taylor with its own E0 and rb)
+    against observed night NEE: daily means over the test gaps."""
+    f = results_root / model / f"gapfill_reco_seed_{seed}.parquet"
     ref = results_root / "reference" / "gapfill_partition_reco.parquet"
     if not f.exists():
         return None
     df = io.read_parquet(f)
+    df = df[df["split"] == "test"]
     daily = df.set_index("timestamp")[["observed", "predicted"]].resample("1D").mean().dropna()
     fig, ax = plt.subplots(figsize=(10, 3.6))
     ax.plot(daily.index, daily["observed"], "k.", ms=4, label="observed night NEE (daily mean)")
-    ax.plot(daily.index, daily["predicted"], "-", label="PERNN physics: Reco(T; Ê0, r̂b)")
+    ax.plot(daily.index, daily["predicted"], "-", label=f"{label} physics: Reco(T; Ê0, r̂b)")
     if ref.exists():
-        r = io.read_parquet(ref).set_index("timestamp")["predicted"].resample("1D").mean()
+        rdf = io.read_parquet(ref)
+        r = rdf[rdf["split"] == "test"].set_index("timestamp")["predicted"].resample("1D").mean()
         ax.plot(r.index, r, "-", alpha=0.6, label="partitioning Reco (REddyProc-style)")
     ax.set_ylabel("µmol m-2 s-1")
     ax.set_title("Physics model vs observations (points inside the artificial gaps)")
@@ -358,6 +562,24 @@ def _physics_figure(results_root: Path, seed: int, out_dir: Path) -> Path | None
     return path
 
 
+def gap_mae_sections(inp: Inputs, cfg: ReportNeeConfig, tables_dir: Path) -> list[str]:
+    """The main gap table (test gaps, MAE, fallback view), one per driver set, the references
+    in each; files ``gaps_mae_<set>.{md,csv,tex}`` (and ``gaps_mae`` for the first set)."""
+    parts = []
+    for k, fs in enumerate(feature_sets(inp)):
+        table = gap_table(inp, cfg, "fallback", "mae", models=models_with(inp, fs))
+        table.write(tables_dir / f"gaps_mae_{fs}")
+        if k == 0:
+            table.write(tables_dir / "gaps_mae")
+        words = feature_set_name(fs, cfg)
+        parts += [
+            f"### Test gaps, MAE (µmol m-2 s-1), fallback view: models on {words}\n",
+            table.markdown(),
+            "\n" + points_line(inp, "fallback") + "\n",
+        ]
+    return parts
+
+
 def write_report(
     inp: Inputs,
     cfg: ReportNeeConfig,
@@ -369,13 +591,17 @@ def write_report(
     t3 = table3(inp, cfg, authors_metrics=True)
     t3_ours = table3(inp, cfg, authors_metrics=False)
     t3i = table3_intermediates(inp, cfg)
-    gt = gap_table(inp, cfg, "mae")
-    gr = gap_table(inp, cfg, "r2")
+    gc = gap_table(inp, cfg, "common", "mae")
+    gr = gap_table(inp, cfg, "fallback", "r2")
+    gv = variants_table(inp, cfg, "test")
+    gvv = variants_table(inp, cfg, "val")
     t3.write(tables_dir / "table3")
     t3_ours.write(tables_dir / "table3_corrected_metrics")
     t3i.write(tables_dir / "table3_intermediates")
-    gt.write(tables_dir / "gaps_mae")
+    gc.write(tables_dir / "gaps_mae_common")
     gr.write(tables_dir / "gaps_r2")
+    gv.write(tables_dir / "gaps_variants_test")
+    gvv.write(tables_dir / "gaps_variants_val")
     configs = configuration_frame(inp, cfg)
     io.write_csv(configs, tables_dir / "configurations.csv", index=False)
     n_tuned = sum(inp.config_label(m) == "tuned" for m in inp.summaries)
@@ -402,16 +628,35 @@ def write_report(
         "Paper derivative MAEs were per minute and are shown ×60 (per hour).\n",
         t3i.markdown(),
         "\n## Real gap-filling (no observed NEE inside the gap)\n",
-        "Artificial gaps in the test period, scored on the observed night half-hours inside them. "
-        "Networks roll the one-step model forward from the last observation before the gap "
-        "(anchored on their own Lloyd-Taylor Reco at each night's start); '(Reco, driver-only)' "
-        "rows use that respiration estimate at every half-hour, '(Reco, calibrated)' rescales it "
-        "by observed/modelled night NEE over the week before and after the gap. † the "
+        "Artificial gaps of each length, in "
+        f"{max((int(v) for v in score_frame(inp).get('replicates', pd.Series([0]))), default=0)} "
+        "seeded placements, each gap wholly inside the validation or the test split; scored on "
+        "the observed night half-hours inside them, **every filler on the same points**. Where a "
+        "filler cannot predict (a driver it needs is missing), the fallback filler "
+        f"({name(str(inp.scores.get('fallback', 'mds')), cfg)}) stands in and the combination is "
+        "scored; `own %` is the share of the points the filler predicted itself. A second table "
+        "scores only the points every filler predicts itself. Values are the mean over "
+        "placements (of the mean over seeds) ± the sd over placements. Each network's fill "
+        "variant (roll-out of the one-step model; its Lloyd-Taylor Reco alone, 'driver-only'; "
+        "or that Reco rescaled by observed/modelled night NEE over the week before and after the "
+        "gap, 'calibrated') is chosen per gap length on the **validation** gaps, then scored on "
+        "the test gaps. Rivals without a network: the physics alone (Lloyd-Taylor with the yearly "
+        "E0 and rb fitted on the observed nights of the week before and the week after the gap, "
+        "interpolated across it) and the calibration alone (the networks' calibration step "
+        "applied to Lloyd-Taylor with the yearly E0 and the training mean rb). † the "
         "partitioning was fitted on all data, gaps included: a reference, not a gap-filler.\n",
-        "MAE (µmol m-2 s-1):\n",
-        gt.markdown(),
-        "\nR²:\n",
+        *gap_mae_sections(inp, cfg, tables_dir),
+        "\n### Test gaps, MAE on the points every filler predicts itself\n",
+        gc.markdown(),
+        "\n" + points_line(inp, "common") + "\n",
+        "\n### Test gaps, R², fallback view\n",
         gr.markdown(),
+        "\n### Fill variants chosen on the validation gaps\n",
+        choices_markdown(inp, cfg),
+        "\nValidation-gap MAE of every variant (the basis of the choice):\n",
+        gvv.markdown(),
+        "\nTest-gap MAE of every variant (shown for transparency; not used to choose):\n",
+        gv.markdown(),
         "\n## Configurations\n",
         "`tuned`: trained over the seeds at the best configuration of its own Optuna study "
         "(validation split only, `docs/tuning.md`); `default`: the configuration in params.yaml "
@@ -436,20 +681,21 @@ def write_report(
 
 
 def summary_metrics(inp: Inputs) -> dict[str, float]:
-    """A few headline numbers for ``dvc metrics show``."""
+    """A few headline numbers for ``dvc metrics show``: one-step test MAE and R² per model,
+    and the test-gap MAE (fallback view) of each model's chosen variant and each reference."""
     out = {}
     for m, s in inp.summaries.items():
         for k in ("test/mae", "test/r2"):
             if k in s:
                 out[f"{m}/{k}"] = s[k]["mean"]
-        for label in inp.gap_labels:
-            k = f"gap_{label}/mae"
-            if k in s:
-                out[f"{m}/{k}"] = s[k]["mean"]
-    for r, v in inp.reference.items():
-        for k, val in v.items():
-            if k.endswith("/mae"):
-                out[f"{r}/{k}"] = val
+    chosen, summary = score_frame(inp, "chosen"), score_frame(inp)
+    if not chosen.empty:
+        for r in chosen[chosen["view"] == "fallback"].to_dict(orient="records"):
+            out[f"{str(r['filler']).partition(':')[0]}/gap_{r['label']}/mae"] = _num(r["mae"])
+    if not summary.empty:
+        test = summary[(summary["split"] == "test") & (summary["view"] == "fallback")]
+        for r in test[test["filler"].isin(list(inp.reference))].to_dict(orient="records"):
+            out[f"{r['filler']}/gap_{r['label']}/mae"] = _num(r["mae"])
     return out
 
 

@@ -10,12 +10,13 @@ from typing import Any
 
 import pandas as pd
 
-from pernn import io
+from pernn import io, schema
 from pernn.config import flatten, from_dict, get_section, load_params, to_dict
-from pernn.errors import ConfigError
+from pernn.errors import ConfigError, DataError
 from pernn.nee import config as nc
 from pernn.nee import evaluate as ev
 from pernn.nee import gaps as gapfill
+from pernn.nee import scoring
 from pernn.nee.data import load_splits, read_model_table, site_dir
 from pernn.nee.train import TrainContext, model_tags, parent_group, train_one
 from pernn.tracking import Tracker, TrackingConfig, file_digest, git_commit
@@ -44,13 +45,14 @@ def _entry(params: Mapping[str, Any], model: str) -> nc.ModelEntry:
 
 
 def run_gaps(params: Mapping[str, Any] | None, out: Path) -> pd.DataFrame:
-    """Place the artificial gaps in the test period (stage ``gaps_nee``)."""
+    """Place the artificial gaps in the validation and test periods (stage ``gaps_nee``)."""
     params = params or load_params()
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     cfg: nc.GapsConfig = nc.load("nee_gaps", nc.GapsConfig, params)
-    gaps = gapfill.place_gaps(read_model_table(data_cfg), cfg)
+    gaps = gapfill.place_all(read_model_table(data_cfg), cfg)
     io.write_parquet(gaps, out)
-    log.info("placed %d gaps: %s", len(gaps), gaps["label"].value_counts().to_dict())
+    counts = gaps.groupby(["split", "label"]).size().to_dict()
+    log.info("placed %d gaps in %d placements: %s", len(gaps), cfg.replicates, counts)
     return gaps
 
 
@@ -65,7 +67,10 @@ def tuned_configuration(
 
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
     entry = _entry(params, model)
-    tuned, info = tuned_choice(tuned_path, "nee", model, train_cfg.use_tuned)
+    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+    tuned, info = tuned_choice(
+        tuned_path, "nee", model, train_cfg.use_tuned, data_cfg.site, data_version(data_cfg)
+    )
     if tuned is not None:
         entry, train_cfg = nc.configured(params, model, tuned.overrides)
         log.info("%s: tuned configuration of %s (trial %s)", model, tuned.study, tuned.best_trial)
@@ -88,7 +93,8 @@ def run_train(
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     entry, train_cfg, config_info = tuned_configuration(params, model, tuned_path)
     seeds = list(train_cfg.seeds if seeds is None else seeds)
-    splits = load_splits(data_cfg, ("train", "val"))
+    features = data_cfg.resolve(entry.features)
+    splits = load_splits(data_cfg, ("train", "val"), features)
     physics = get_section(params, "physics") if "physics" in params else {}
     from pernn.tune.overrides import choice_tags
 
@@ -107,7 +113,7 @@ def run_train(
             log_params = flatten(
                 {
                     "model": to_dict(entry),
-                    "nee_data": to_dict(data_cfg),
+                    "nee_data": {**to_dict(data_cfg), "features": list(features)},
                     "train": {k: v for k, v in to_dict(train_cfg).items() if k != "schedules"},
                     "schedule": to_dict(
                         train_cfg.schedules.get(getattr(entry, "schedule", ""), ())
@@ -128,7 +134,12 @@ def run_train(
                 ctx,
                 log_params,
             )
-    result = {"model": model, "config": config_info, "seeds": summaries}
+    result = {
+        "model": model,
+        "config": config_info,
+        "features": entry.features or "paper",
+        "seeds": summaries,
+    }
     io.write_json(result, metrics_path)
     return result
 
@@ -148,7 +159,8 @@ def run_evaluate(
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
     cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
     entry = _entry(params, model)
-    splits = load_splits(data_cfg)
+    features = data_cfg.resolve(entry.features)
+    splits = load_splits(data_cfg, features=features)
     table = read_model_table(data_cfg)
     gaps = gapfill.index_gaps(table, io.read_parquet(gaps_path))
     nee_mean = float(splits["train"].tensors["nee_next"].mean())
@@ -158,22 +170,41 @@ def run_evaluate(
     train_summary = io.read_json(train_metrics)
     trained = train_summary["seeds"]
     tuned = bool(train_summary.get("config", {}).get("tuned", False))
+    seeds, missing = trained_seeds(train_cfg.seeds, trained, model_dir)
+    if missing:
+        log.warning(
+            "%s: seeds %s are configured (train_nee.seeds) but not trained in %s: evaluating "
+            "seeds %s only (rerun train_nee@%s for the rest)",
+            model,
+            missing,
+            model_dir,
+            seeds,
+            model,
+        )
     with io.atomic_dir(out_dir) as tmp:
-        for seed in train_cfg.seeds:
+        for seed in seeds:
             seed_dir = model_dir / f"seed_{seed}"
             predictor = ev.load_predictor(model, entry, seed_dir)
             one, preds = ev.one_step(predictor, splits["test"], cfg)
-            gap, fills = ev.gap_fill(predictor, table, gaps, data_cfg.features, nee_mean, cfg)
-            per_seed[seed] = {**one, **gap}
+            fills = ev.gap_fill(predictor, table, gaps, features, nee_mean, cfg)
+            per_seed[seed] = one
             io.write_parquet(preds, tmp / f"test_predictions_seed_{seed}.parquet")
             for mode, frame in fills.items():
                 io.write_parquet(frame, tmp / f"gapfill_{mode}_seed_{seed}.parquet")
+                own = float(frame["predicted"].notna().mean()) if len(frame) else float("nan")
+                per_seed[seed][f"gap_{mode}/coverage"] = own
             run_ids[seed] = trained.get(str(seed), {}).get("run_id")
             log.info(
                 "%s seed %d: test MAE %.3f R2 %.3f", model, seed, one["test/mae"], one["test/r2"]
             )
     agg = ev.aggregate_seeds(per_seed)
-    result = {"model": model, "seeds": {str(k): v for k, v in per_seed.items()}, "summary": agg}
+    result = {
+        "model": model,
+        "seeds": {str(k): v for k, v in per_seed.items()},
+        "missing_seeds": missing,
+        "features": entry.features or "paper",
+        "summary": agg,
+    }
     io.write_json(result, metrics_path)
     if tracker.enabled:
         from pernn.tracking import Run
@@ -203,37 +234,150 @@ def run_evaluate(
     return result
 
 
+def trained_seeds(
+    configured: Sequence[int], trained: Mapping[str, Any], model_dir: Path
+) -> tuple[list[int], list[int]]:
+    """The configured seeds that were trained (in the training metrics and on disk), and the
+    ones that were not. No trained seed at all is an error naming what is missing."""
+    have = [s for s in configured if str(s) in trained and (model_dir / f"seed_{s}").is_dir()]
+    missing = [s for s in configured if s not in have]
+    if not have:
+        raise DataError(
+            str(model_dir),
+            f"none of the configured seeds {list(configured)} was trained "
+            f"(training metrics list seeds {sorted(trained)})",
+            expected="the output of train_nee for the same train_nee.seeds",
+        )
+    return have, missing
+
+
 def run_reference(
     params: Mapping[str, Any] | None, gaps_path: Path, out_dir: Path, metrics_path: Path
 ) -> dict[str, Any]:
-    """Persistence, MDS and the partitioning's Reco on the same gaps (stage
-    ``evaluate_nee_reference``)."""
+    """Persistence, MDS, the physics alone (Lloyd-Taylor, with and without the calibration
+    step) and the partitioning's Reco on the same gaps (stage ``evaluate_nee_reference``)."""
     params = params or load_params()
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
     splits = load_splits(data_cfg)
     table = read_model_table(data_cfg)
     gaps = gapfill.index_gaps(table, io.read_parquet(gaps_path))
+    rb_base = float(splits["train"].frame[schema.RB].mean())  # the training split's mean rb
     results: dict[str, Any] = {}
-    tracker = _tracker(params)
     with io.atomic_dir(out_dir) as tmp:
         for name in cfg.reference_models:
-            filled = ev.reference_fill(name, table, gaps, cfg)
+            filled = ev.reference_fill(name, table, gaps, cfg, rb_base)
             io.write_parquet(filled, tmp / f"gapfill_{name}.parquet")
             flat = ev.reference_one_step(name, splits["test"], cfg)
-            for label, m in gapfill.gap_metrics(filled, cfg.mmd_variant, cfg.kl_variant).items():
-                flat.update({f"gap_{label}/{k}": v for k, v in m.items()})
+            flat["gap/coverage"] = float(filled["predicted"].notna().mean())
             results[name] = flat
-            tags = {
-                "case_study": "nee",
-                "model": name,
-                "family": "reference",
-                "git_commit": git_commit(),
-            }
-            with tracker.run(name, tags) as run:
-                run.log_metrics(flat)
+            log.info("%s: filled %.1f %% of the gap points", name, 100 * flat["gap/coverage"])
     io.write_json(results, metrics_path)
     return results
+
+
+def gap_fills(models: Sequence[str], results_root: Path) -> dict[scoring.FillerKey, pd.DataFrame]:
+    """Every fill table of ``models`` (all seeds, all modes) and of the references, keyed by
+    filler and seed: the input of :func:`run_score`."""
+    fills: dict[scoring.FillerKey, pd.DataFrame] = {}
+    for m in models:
+        for path in sorted((results_root / m).glob("gapfill_*_seed_*.parquet")):
+            mode, _, seed = path.stem.removeprefix("gapfill_").rpartition("_seed_")
+            key = m if mode == "rollout" else f"{m}:{mode}"
+            fills[scoring.FillerKey(key, int(seed))] = io.read_parquet(path)
+    for path in sorted((results_root / "reference").glob("gapfill_*.parquet")):
+        fills[scoring.FillerKey(path.stem.removeprefix("gapfill_"))] = io.read_parquet(path)
+    return fills
+
+
+def run_score(
+    params: Mapping[str, Any] | None,
+    results_root: Path,
+    train_metrics_root: Path,
+    out_scores: Path,
+    metrics_path: Path,
+) -> dict[str, Any]:
+    """Score every filler on the same points, per placement and seed; choose each model's fill
+    variant on the validation gaps (stage ``score_nee``). Writes the long score table (CSV) and
+    the summary with the choices (JSON)."""
+    params = params or load_params()
+    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
+    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
+    fills = gap_fills(train_cfg.models, results_root)
+    # models that need a driver measured with NEE cannot fill a real gap: not in the common set
+    entries = nc.load_models(params)
+    hidden = set(cfg.hidden_in_gaps)
+    blind = {
+        m
+        for m in train_cfg.models
+        if hidden & set(data_cfg.resolve(getattr(entries[m], "features", None)))
+    }
+    outside = {"partition_reco"} | {k.filler for k in fills if k.base in blind}
+    scores = scoring.score(fills, fallback=cfg.fallback, not_in_common=outside)
+    summary = scoring.summarise(scores)
+    choices = scoring.choose_variants(summary, train_cfg.models)
+    chosen = scoring.chosen_rows(summary, choices)
+    io.write_csv(scores, out_scores, index=False)
+    result = {
+        "fallback": cfg.fallback,
+        "choices": choices,
+        "summary": _records(summary),
+        "chosen": _records(chosen),
+    }
+    io.write_json(result, metrics_path)
+    tracker = _tracker(params)
+    if tracker.enabled:
+        _log_scores(train_cfg.models, scores, chosen, choices, train_metrics_root)
+    return result
+
+
+def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    return [
+        {k: (None if isinstance(v, float) and v != v else v) for k, v in rec.items()}
+        for rec in frame.to_dict(orient="records")
+    ]
+
+
+def _log_scores(
+    models: Sequence[str],
+    scores: pd.DataFrame,
+    chosen: pd.DataFrame,
+    choices: Mapping[str, Mapping[str, str]],
+    train_metrics_root: Path,
+) -> None:
+    """Equal-points test scores (fallback view) of each model's chosen variant: per seed on the
+    seed's training run (mean over placements) and on the model's parent run (with the sd over
+    placements): ``gap_<len>/mae``, ``gap_<len>/r2``, ``gap_<len>/coverage``."""
+    from pernn.tracking import Run
+
+    test = scores[(scores["split"] == "test") & (scores["view"] == "fallback")]
+    for m in models:
+        path = train_metrics_root / f"{m}.json"
+        if not path.exists():
+            continue
+        trained = io.read_json(path)["seeds"]
+        per_label = choices.get(m, {})
+        for seed, info in trained.items():
+            run_id = info.get("run_id")
+            rows = test[test["seed"] == int(seed)]
+            values = {}
+            for label, variant in per_label.items():
+                sel = rows[(rows["filler"] == variant) & (rows["label"] == label)]
+                if not sel.empty:
+                    for k in ("mae", "r2", "coverage"):
+                        values[f"gap_{label}/{k}"] = float(sel[k].mean())
+            if run_id and values:
+                Run(run_id).log_metrics(values)
+        parents = {s.get("parent_run_id") for s in trained.values()} - {None}
+        part = chosen[(chosen["filler"] == f"{m}:chosen") & (chosen["view"] == "fallback")]
+        summary = {
+            f"gap_{r.label}/{k}": float(getattr(r, k))
+            for r in part.itertuples(index=False)
+            for k in ("mae", "mae_sd", "r2", "coverage")
+        }
+        if len(parents) == 1 and summary:
+            Run(parents.pop()).log_metrics(summary)
 
 
 def run_report(

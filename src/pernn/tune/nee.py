@@ -29,7 +29,7 @@ class NeeCaseStudy(CaseStudy):
         self.data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
         self.train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
         self.entries = nc.load_models(params)
-        self._splits: dict[str, NeeSplit] | None = None
+        self._splits: dict[tuple[str, ...], dict[str, NeeSplit]] = {}
         self._data_version: str | None = None
 
     def models(self) -> tuple[str, ...]:
@@ -54,23 +54,28 @@ class NeeCaseStudy(CaseStudy):
             self._data_version = data_version(self.data_cfg)
         return self._data_version
 
+    def data_source(self) -> str:
+        return self.data_cfg.site
+
     def tags(self, model: str) -> dict[str, str]:
         from pernn.nee.train import model_tags
 
         return {"case_study": "nee", **model_tags(model, self.entries[model])}
 
-    def splits(self) -> dict[str, NeeSplit]:
-        """Train and validation only (loaded once per worker)."""
-        if self._splits is None:
-            from pernn.nee.data import load_splits
+    def splits(self, features: tuple[str, ...] | None = None) -> dict[str, NeeSplit]:
+        """Train and validation only, for one driver set (loaded once per worker)."""
+        from pernn.nee.data import load_splits
 
-            self._splits = load_splits(self.data_cfg, ("train", "val"))
-        return self._splits
+        key = self.data_cfg.features if features is None else features
+        if key not in self._splits:
+            self._splits[key] = load_splits(self.data_cfg, ("train", "val"), key)
+        return self._splits[key]
 
     def objective(self, model: str, overrides: Mapping[str, Any], ctx: TrialContext) -> float:
         from pernn.nee.train import train_neural, train_tree
 
         entry, train_cfg = nc.configured(self.params, model, overrides)
+        splits = self.splits(self.data_cfg.resolve(entry.features))
         key = self.config.metric.removeprefix("val/")
         with tempfile.TemporaryDirectory(prefix="pernn-trial-") as tmp:
             if isinstance(entry, nc.NeuralEntry):
@@ -87,7 +92,7 @@ class NeeCaseStudy(CaseStudy):
                 summary = train_neural(
                     model,
                     entry,
-                    self.splits(),
+                    splits,
                     train_cfg,
                     physics,
                     ctx.seed,
@@ -97,7 +102,7 @@ class NeeCaseStudy(CaseStudy):
                     callbacks=[on_epoch],
                 )
             else:
-                summary = train_tree(model, entry, self.splits(), ctx.seed, Path(tmp))
+                summary = train_tree(model, entry, splits, ctx.seed, Path(tmp))
                 ctx.run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
         if key not in summary["val"]:
             raise KeyError(

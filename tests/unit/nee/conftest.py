@@ -2,6 +2,7 @@ import copy
 
 import pytest
 
+from pernn import schema
 from pernn.config import load_params
 from pernn.nee import synthetic
 
@@ -20,8 +21,14 @@ def make_small_params(processed_root):
         "site": "SYN",
         "processed_dir": str(processed_root),
         "features": list(synthetic.FEATURES),
+        # stands in for meteorology only: the synthetic table has no EC fluxes to leave out
+        "feature_sets": {"met": [schema.TA, schema.VPD, schema.HOUR_SIN, schema.HOUR_COS]},
     }
     t = params["train_nee"]
+    t["models"] = [
+        *("pernn", "pernn_noskip", "penn", "penn_noskip", "pinn", "fcnn", "rf", "xgb"),
+        *("rf_drivers", "pernn_met", "rf_drivers_met"),
+    ]
     t["seeds"] = [0]
     t["log_model"] = False
     for phases in t["schedules"].values():
@@ -32,6 +39,8 @@ def make_small_params(processed_root):
     params["nee_gaps"] = {
         "lengths_days": {"1d": 1, "1w": 7},
         "counts": {"1d": 4, "1w": 2},
+        "replicates": 2,
+        "splits": ["val", "test"],
         "seed": 1,
         "min_observed_fraction": 0.3,
     }

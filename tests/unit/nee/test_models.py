@@ -46,7 +46,8 @@ def test_ablations_differ_exactly_in_what_their_names_say(problem_and_batch):
     has_skip = {
         n: any(isinstance(x, SkipLayer) for x in model.modules()) for n, model in m.items()
     }
-    assert has_skip == {
+    paper = {n: v for n, v in has_skip.items() if not n.endswith("_met")}
+    assert paper == {
         "fcnn": True,
         "penn": True,
         "penn_noskip": False,
@@ -54,6 +55,13 @@ def test_ablations_differ_exactly_in_what_their_names_say(problem_and_batch):
         "pernn_noskip": False,
         "pinn": True,
     }
+    # the gap-filling entries are their paper twins on other drivers, nothing else
+    for n in (k for k in NEURAL if k.endswith("_met")):
+        twin = n.removesuffix("_met")
+        assert ENTRIES[n].features == "met" and ENTRIES[twin].features is None
+        assert (
+            ENTRIES[n].net == ENTRIES[twin].net and ENTRIES[n].schedule == ENTRIES[twin].schedule
+        )
     assert m["pinn"].physics_mode == "loss_only" and m["pinn"].direct is not None
     assert m["fcnn"].physics is None and len(m["fcnn"].heads) == 0
     # PERNN = PENN + the residual block's parameters

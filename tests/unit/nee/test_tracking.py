@@ -56,16 +56,26 @@ def test_evaluation_logs_metrics_and_prediction_files_to_each_seed_run(
     stages.run_gaps(params, tmp_path / "gaps.parquet")
     models, train_json = tmp_path / "models" / "penn", tmp_path / "t.json"
     summary = stages.run_train(params, "penn", None, models, train_json)
+    params["train_nee"]["models"] = ["penn"]
+    results = tmp_path / "results"
     stages.run_evaluate(
-        params, "penn", models, train_json, tmp_path / "gaps.parquet", tmp_path / "ev",
+        params, "penn", models, train_json, tmp_path / "gaps.parquet", results / "penn",
         tmp_path / "e.json",
     )  # fmt: skip
+    stages.run_reference(
+        params, tmp_path / "gaps.parquet", results / "reference", tmp_path / "r.json"
+    )
+    (tmp_path / "train").mkdir()
+    (tmp_path / "train" / "penn.json").write_text(train_json.read_text())
+    stages.run_score(params, results, tmp_path / "train", tmp_path / "s.csv", tmp_path / "g.json")
     client = mlflow.MlflowClient(tracking_uri=mlflow_store)
     run_id = summary["seeds"]["0"]["run_id"]
     run = client.get_run(run_id)
-    assert run.data.metrics["test/mae"] > 0 and "gap_1d/mae" in run.data.metrics
+    assert run.data.metrics["test/mae"] > 0 and run.data.metrics["gap_1d/mae"] > 0
+    assert run.data.metrics["gap_1w/coverage"] > 0.9
     logged = {a.path for a in client.list_artifacts(run_id, "evaluation")}
     assert "evaluation/test_predictions_seed_0.parquet" in logged
     assert "evaluation/gapfill_rollout_seed_0.parquet" in logged
     parent = client.get_run(summary["seeds"]["0"]["parent_run_id"])
     assert parent.data.metrics["test/mae"] == pytest.approx(run.data.metrics["test/mae"])
+    assert parent.data.metrics["gap_1d/mae"] == pytest.approx(run.data.metrics["gap_1d/mae"])
