@@ -1,0 +1,65 @@
+"""The reproducibility check finds real differences, tolerates what it states, skips run data."""
+
+import json
+import subprocess
+
+import pytest
+
+from pernn import repro
+
+
+@pytest.fixture
+def repo(tmp_path):
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    git("config", "user.email", "t@example.invalid")
+    git("config", "user.name", "t")
+    (tmp_path / "metrics").mkdir()
+    (tmp_path / "reports" / "nee").mkdir(parents=True)
+    (tmp_path / "metrics" / "a.json").write_text(
+        json.dumps({"test": {"mae": 0.5, "r2": 0.8}, "seconds": 12.0, "run_id": "abc"})
+    )
+    (tmp_path / "reports" / "nee" / "t.csv").write_text("model,mae\nPERNN,0.5\nMDS,0.7\n")
+    git("add", ".")
+    git("commit", "-qm", "base")
+    return tmp_path
+
+
+def _status(repo_path, **kw):
+    return {r.path: r for r in repro.check(repo_path, **kw)}
+
+
+def test_an_unchanged_tree_is_identical(repo):
+    res = _status(repo)
+    assert {r.status for r in res.values()} == {"identical"}
+
+
+def test_run_data_is_skipped_and_tiny_noise_tolerated(repo):
+    (repo / "metrics" / "a.json").write_text(
+        json.dumps({"test": {"mae": 0.5 + 1e-13, "r2": 0.8}, "seconds": 99.0, "run_id": "xyz"})
+    )
+    res = _status(repo)
+    assert res["metrics/a.json"].status == "within_tolerance"
+
+
+def test_a_real_difference_is_reported_with_where_and_both_values(repo):
+    (repo / "metrics" / "a.json").write_text(
+        json.dumps({"test": {"mae": 0.51, "r2": 0.8}, "seconds": 12.0, "run_id": "abc"})
+    )
+    (repo / "reports" / "nee" / "t.csv").write_text("model,mae\nPERNN,0.5\nMDS,0.9\n")
+    res = _status(repo)
+    (d,) = res["metrics/a.json"].differences
+    assert (d.where, d.committed, d.now) == ("test.mae", 0.5, 0.51)
+    (c,) = res["reports/nee/t.csv"].differences
+    assert c.where == "row 1 mae" and c.now == 0.9
+    assert _status(repo, rtol=0.5)["metrics/a.json"].status == "within_tolerance"
+
+
+def test_missing_and_new_files_are_named(repo):
+    (repo / "reports" / "nee" / "t.csv").unlink()
+    (repo / "metrics" / "b.json").write_text("{}")
+    res = _status(repo)
+    assert res["metrics/b.json"].status == "new"
+    assert res["reports/nee/t.csv"].status == "missing"  # committed, no longer written
