@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from numpy.typing import NDArray
+from tests.integration.reference_prep import prepared_us_tw3
 
 from pernn import schema
 from pernn.baselines.mds import mds_fill_missing
@@ -33,7 +34,6 @@ pytestmark = pytest.mark.slow
 
 SITE_ID = "US-Tw3"
 YEAR = 2016
-CACHE = PROJECT_ROOT / ".cache" / "flux" / SITE_ID
 FIXTURE = PROJECT_ROOT.parent / "shared" / "fixtures" / "reddyproc_US-Tw3_2016_NEE_f.csv.gz"
 
 TOL = 1e-3  # µmol m-2 s-1, the issue's bar per point
@@ -42,23 +42,9 @@ MAX_OFF = 10  # "few": at most this many gap points beyond TOL (measured: none)
 
 
 def _prepared_year() -> pd.DataFrame:
-    """The real file, fetched into .cache/ and read and cleaned by the project's own code with the
-    reference preparation; the rows of ``YEAR`` alone, renumbered from 0."""
-    from pernn.flux import clean as clean_mod
-    from pernn.flux.config import CleanConfig, IngestConfig, site_config
-    from pernn.flux.fetch import fetch_site
-    from pernn.flux.readers import read_flux_file
-
-    site = site_config(SITE_ID)
-    raw = CACHE / site.file
-    fetch_site(SITE_ID, site, raw)
-    table = read_flux_file(raw, SITE_ID, site, IngestConfig())
-    reference = CleanConfig(
-        qc_drop={schema.NEE_QC: (2,)},
-        negative_rg_to_zero=True,
-        range_filter=False,
-    )
-    clean, _ = clean_mod.clean_table(table, reference, site.step_minutes, raw)
+    """The reference preparation (:mod:`tests.integration.reference_prep`); the rows of
+    ``YEAR`` alone, renumbered from 0."""
+    clean, _ = prepared_us_tw3()
     in_year = (clean[schema.TIMESTAMP_START].dt.year == YEAR).to_numpy()
     return clean.loc[in_year].reset_index(drop=True)
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from tests.integration.reference_prep import prepared_us_tw3
 
 from pernn import schema
 from pernn.config import PROJECT_ROOT
@@ -25,7 +26,6 @@ from pernn.flux.readers import site_meta_from_attrs
 pytestmark = pytest.mark.slow
 
 SITE_ID = "US-Tw3"
-CACHE = PROJECT_ROOT / ".cache" / "flux" / SITE_ID
 FIXTURE = PROJECT_ROOT / "tests" / "fixtures" / "flux" / "partition_us-tw3_reddyproc_rref.csv"
 
 # year: (E0 K, median R_ref at 15 degC, mean Reco), REddyProc 1.3.3
@@ -40,24 +40,7 @@ REDDYPROC = {
 
 
 def _prepared() -> tuple[pd.DataFrame, Path]:
-    """The real file, fetched into .cache/ and read and cleaned by the project's own code with the
-    reference preparation."""
-    from pernn.flux import clean as clean_mod
-    from pernn.flux.config import CleanConfig, IngestConfig, site_config
-    from pernn.flux.fetch import fetch_site
-    from pernn.flux.readers import read_flux_file
-
-    site = site_config(SITE_ID)
-    raw = CACHE / site.file
-    fetch_site(SITE_ID, site, raw)
-    table = read_flux_file(raw, SITE_ID, site, IngestConfig())
-    reference = CleanConfig(
-        qc_drop={schema.NEE_QC: (2,)},
-        negative_rg_to_zero=True,
-        range_filter=False,
-    )
-    clean, _ = clean_mod.clean_table(table, reference, site.step_minutes, raw)
-    return clean, raw
+    return prepared_us_tw3()
 
 
 @pytest.fixture(scope="module")
