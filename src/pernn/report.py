@@ -32,11 +32,25 @@ def fmt(value: float | None, digits: int = 3) -> str:
 
 
 def fmt_mean_sd(mean: float | None, sd: float | None, digits: int = 3) -> str:
+    """``mean ± sd`` with the digits the spread supports: the sd to two significant digits and
+    the mean to the same decimal place (``0.0631, 0.015`` -> ``0.063 ± 0.015``; ``867, 1400``
+    -> ``900 ± 1400``). Without an sd (one seed, a deterministic reference) the mean gets
+    ``digits`` significant digits.
+
+    >>> fmt_mean_sd(0.0631, 0.015), fmt_mean_sd(0.5700, 0.0025), fmt_mean_sd(867.0, 1400.0)
+    ('0.063 ± 0.015', '0.5700 ± 0.0025', '900 ± 1400')
+    """
     if mean is None or not math.isfinite(mean):
         return "–"
-    if sd is None or not math.isfinite(sd):
+    if sd is None or not math.isfinite(sd) or sd <= 0:
         return fmt(mean, digits)
-    return f"{fmt(mean, digits)} ± {fmt(sd, 2)}"
+    decimals = 1 - math.floor(math.log10(sd))  # the second significant digit of the sd
+    if decimals > 8:  # an sd far below anything shown: the mean alone, and the sd as is
+        return f"{fmt(mean, digits)} ± {sd:.1e}"
+    if decimals >= 0:
+        return f"{mean:.{decimals}f} ± {sd:.{decimals}f}"
+    q = 10.0 ** (-decimals)
+    return f"{round(mean / q) * q:.0f} ± {round(sd / q) * q:.0f}"
 
 
 @dataclass
