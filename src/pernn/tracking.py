@@ -179,6 +179,10 @@ class Run:
         mlflow.log_dict(obj, name, run_id=self.run_id)
 
 
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"  # read by the MLflow 3 UI
+EXPERIMENT_KIND = "custom_model_development"
+
+
 class Tracker:
     """Starts runs in one experiment; finds or creates the parent run of a model variant."""
 
@@ -194,6 +198,11 @@ class Tracker:
             mlflow.set_tracking_uri(self.uri)
             exp = mlflow.set_experiment(experiment)
             self._experiment_id = exp.experiment_id
+            if exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
+                # open in MLflow 3's model-training view, not its GenAI "first trace" page
+                mlflow.MlflowClient().set_experiment_tag(
+                    exp.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND
+                )
 
     @property
     def experiment_id(self) -> str | None:

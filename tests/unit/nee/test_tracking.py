@@ -25,6 +25,8 @@ def test_seeds_nest_under_one_parent_with_tags_params_metrics_and_model(
     stages.run_train(params, "penn", [0, 1], tmp_path / "models" / "penn", tmp_path / "t.json")
     client = mlflow.MlflowClient(tracking_uri=mlflow_store)
     exp = client.get_experiment_by_name("nee")
+    # tagged so MLflow 3's UI opens the model-training view (not the GenAI trace page)
+    assert exp.tags["mlflow.experimentKind"] == "custom_model_development"
     runs = client.search_runs([exp.experiment_id])
     parents = [r for r in runs if r.data.tags.get("pernn.role") == "parent"]
     children = [r for r in runs if r.data.tags.get("mlflow.parentRunId")]
