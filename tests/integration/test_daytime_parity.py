@@ -1,0 +1,130 @@
+"""Parity of the daytime partitioning with REddyProc on the real US-Tw3 file (slow: fetches it).
+
+Reference numbers: ``../shared/notes/flux-data.md``, section "Reference daytime partitioning of
+US-Tw3": REddyProc 1.3.3 ``sGLFluxPartition()`` with its defaults, each calendar year alone,
+after MDS gap filling and the night-time partitioning, input prepared as
+:mod:`tests.integration.reference_prep` (NEE = FC with FC_SSITC_TEST == 2 missing, Rg = SW_IN
+with negatives set to 0, no u* filter). Here, as REddyProc was given gap-filled Tair, VPD and Rg
+(``../shared/fixtures/README.md``), those three are filled first with the project's MDS
+(:func:`pernn.baselines.mds.mds_fill_missing`, the year alone); NEE stays measured (only
+measured NEE is fitted). The project's MDS has no ``NEE_fsd``, so the NEE uncertainty is
+REddyProc's replacement for a missing one, ``max(0.7, 0.2 |NEE|)``.
+
+Annual sums in g C m-2: µmol m-2 s-1 x 1800 s x 12.011e-6 g C per µmol, per half hour, summed
+from the first measured NEE of the year (the reference sums 2013 from the tower start on 24 May,
+2018 to the end of the file on 4 June).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from tests.integration.reference_prep import prepared_us_tw3
+
+from pernn import schema
+from pernn.baselines.mds import mds_fill_missing
+from pernn.flux import daytime as dt
+from pernn.flux.readers import site_meta_from_attrs
+
+pytestmark = pytest.mark.slow
+
+GC_PER_HALFHOUR = 1800.0 * 12.011e-6  # (µmol m-2 s-1) -> g C m-2 per half hour
+
+# year: GPP_DT sum, Reco_DT sum (g C m-2), windows, median alpha, beta, k, R_ref, E0 (day)
+# REddyProc 1.3.3 sGLFluxPartition, ../shared/notes/flux-data.md
+REDDYPROC = {
+    2013: (1616, 1371, 93, 0.0724, 34.7, 0.0116, 6.32, 113.0),
+    2014: (2428, 2022, 143, 0.0727, 35.2, 0.0129, 4.93, 126.8),
+    2015: (2485, 1955, 157, 0.0838, 29.7, 0.0158, 5.10, 137.7),
+    2016: (2247, 1976, 154, 0.0804, 28.3, 0.0199, 4.59, 151.4),
+    2017: (1873, 1685, 156, 0.0708, 18.9, 0.0154, 4.08, 154.6),
+    2018: (978, 839, 64, 0.0853, 26.2, 0.0311, 5.02, 112.1),
+}
+
+# Measured with the defaults (2026-12, this code): GPP_DT / Reco_DT sums
+# 2013 1497 / 1226, 2014 2292 / 1849, 2015 2279 / 1795, 2016 2081 / 1877, 2017 1733 / 1618,
+# 2018 936 / 792: 4-8 % (GPP) and 4-11 % (Reco) below REddyProc in every year, with lower
+# median beta and R_ref (see docs/partitioning.md, "Daytime parity").
+SUM_REL_TOL = 0.05  # the bar: within 5 %, about the REddyProc night-vs-day GPP difference
+SUM_GAP_REASON = (
+    "annual GPP_DT/Reco_DT 4-11 % below REddyProc in every year: the fit weights. REddyProc "
+    "weights NEE by MDS NEE_fsd, the project's MDS has none, so sd = max(0.7, 0.2|NEE|) "
+    "down-weights midday fluxes (lower beta0 and rb). Measured on 2016 with a constant sd of "
+    "1.5 instead: 2264 / 2039 vs 2247 / 1976 (+0.8 % / +3.2 %); see docs/partitioning.md"
+)
+
+
+def _fill_met(table: pd.DataFrame) -> pd.DataFrame:
+    out = table.copy()
+    for col in (schema.SW_IN, schema.TA, schema.VPD):
+        tmp = table.copy()
+        tmp[schema.NEE] = table[col]
+        out[col] = mds_fill_missing(tmp)[0]
+    return out
+
+
+@pytest.fixture(scope="module")
+def per_year() -> dict[int, dict[str, float]]:
+    clean, raw = prepared_us_tw3()
+    site = site_meta_from_attrs(clean.attrs, raw)
+    years = clean[schema.TIMESTAMP_START].dt.year
+    out: dict[int, dict[str, float]] = {}
+    for year in REDDYPROC:
+        table = _fill_met(clean[years == year].reset_index(drop=True))
+        res = dt.partition_daytime(table, site, source=raw)
+        first = int(np.flatnonzero(np.isfinite(table[schema.NEE].to_numpy()))[0])
+        b = res.summary["blocks"][str(year)]
+        out[year] = {
+            "gpp": float(np.nansum(res.table[dt.GPP_DT].to_numpy()[first:]) * GC_PER_HALFHOUR),
+            "reco": float(np.nansum(res.table[dt.RECO_DT].to_numpy()[first:]) * GC_PER_HALFHOUR),
+            "n_gpp": float(np.isfinite(res.table[dt.GPP_DT].to_numpy()[first:]).sum()),
+            "n_rows": float(len(table) - first),
+            "windows": b["n_windows_fitted"],
+            "alpha": b["median_alpha"],
+            "beta": b["median_beta0_umol_m2_s"],
+            "k": b["median_k_hpa"],
+            "rb": b["median_rb_umol_m2_s"],
+            "e0": b["median_e0_k"],
+        }
+    return out
+
+
+@pytest.mark.parametrize("year", list(REDDYPROC))
+def test_window_parameters_near_reddyproc(
+    year: int, per_year: dict[int, dict[str, float]]
+) -> None:
+    m = per_year[year]
+    _, _, n_ref, alpha, beta, k, rb, e0 = REDDYPROC[year]
+    assert m["n_gpp"] == m["n_rows"]  # a GPP_DT and Reco_DT at every half hour
+    # measured: windows 88-161 vs 93-157 (within 6 %)
+    assert m["windows"] == pytest.approx(n_ref, rel=0.06)
+    # measured: E0 equal to the reference's 0.1 K in 2014, 2016, 2017, 2018; 2013 +20 K,
+    # 2015 -16 K (the Gaussian-process smoothing found another likelihood optimum)
+    assert abs(m["e0"] - e0) <= 25.0
+    # measured: alpha -12 .. +7 %, beta0 -16 .. -2 %, k 0.011-0.023 vs 0.012-0.031,
+    # R_ref -12 .. -2 % (all tolerances about 1.3 x the largest measured gap)
+    assert m["alpha"] == pytest.approx(alpha, rel=0.16)
+    assert m["beta"] == pytest.approx(beta, rel=0.22)
+    assert m["k"] == pytest.approx(k, abs=0.011)
+    assert m["rb"] == pytest.approx(rb, rel=0.15)
+
+
+@pytest.mark.xfail(strict=True, reason=SUM_GAP_REASON)
+@pytest.mark.parametrize("year", list(REDDYPROC))
+def test_annual_sums_match_reddyproc(year: int, per_year: dict[int, dict[str, float]]) -> None:
+    m = per_year[year]
+    gpp_ref, reco_ref = REDDYPROC[year][:2]
+    assert m["gpp"] == pytest.approx(gpp_ref, rel=SUM_REL_TOL)
+    assert m["reco"] == pytest.approx(reco_ref, rel=SUM_REL_TOL)
+
+
+@pytest.mark.parametrize("year", list(REDDYPROC))
+def test_annual_sums_within_the_measured_gap(
+    year: int, per_year: dict[int, dict[str, float]]
+) -> None:
+    """A regression guard on the measured gap (not the parity bar): 0-12 % below REddyProc."""
+    m = per_year[year]
+    gpp_ref, reco_ref = REDDYPROC[year][:2]
+    assert 0.88 * gpp_ref <= m["gpp"] <= gpp_ref
+    assert 0.88 * reco_ref <= m["reco"] <= reco_ref
