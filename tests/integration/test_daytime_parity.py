@@ -7,8 +7,10 @@ after MDS gap filling and the night-time partitioning, input prepared as
 with negatives set to 0, no u* filter). Here, as REddyProc was given gap-filled Tair, VPD and Rg
 (``../shared/fixtures/README.md``), those three are filled first with the project's MDS
 (:func:`pernn.baselines.mds.mds_fill_missing`, the year alone); NEE stays measured (only
-measured NEE is fitted). The project's MDS has no ``NEE_fsd``, so the NEE uncertainty is
-REddyProc's replacement for a missing one, ``max(0.7, 0.2 |NEE|)``.
+measured NEE is fitted). The NEE uncertainty is REddyProc's ``NEE_fsd``: the sample sd of the
+MDS donors of each record, every record filled as with ``sMDSGapFill("NEE", FillAll = TRUE)``
+(:func:`pernn.baselines.mds.mds_fill_all`, the year alone, look-up tables on the original,
+unfilled Rg, Tair and VPD, as REddyProc's), passed as the ``nee_fsd_umol_m2_s`` column.
 
 Annual sums in g C m-2: µmol m-2 s-1 x 1800 s x 12.011e-6 g C per µmol, per half hour, summed
 from the first measured NEE of the year (the reference sums 2013 from the tower start on 24 May,
@@ -23,7 +25,7 @@ import pytest
 from tests.integration.reference_prep import prepared_us_tw3
 
 from pernn import schema
-from pernn.baselines.mds import mds_fill_missing
+from pernn.baselines.mds import mds_fill_all, mds_fill_missing
 from pernn.flux import daytime as dt
 from pernn.flux.readers import site_meta_from_attrs
 
@@ -42,17 +44,14 @@ REDDYPROC = {
     2018: (978, 839, 64, 0.0853, 26.2, 0.0311, 5.02, 112.1),
 }
 
-# Measured with the defaults (2026-12, this code): GPP_DT / Reco_DT sums
-# 2013 1497 / 1226, 2014 2292 / 1849, 2015 2279 / 1795, 2016 2081 / 1877, 2017 1733 / 1618,
-# 2018 936 / 792: 4-8 % (GPP) and 4-11 % (Reco) below REddyProc in every year, with lower
-# median beta and R_ref (see docs/partitioning.md, "Daytime parity").
+# Measured with the defaults and the MDS NEE_fsd (this code): GPP_DT / Reco_DT sums
+# 2013 1610 / 1360 (-0.4 % / -0.8 %), 2014 2416 / 2002 (-0.5 % / -1.0 %),
+# 2015 2451 / 1914 (-1.4 % / -2.1 %), 2016 2260 / 1983 (+0.6 % / +0.3 %),
+# 2017 1871 / 1700 (-0.1 % / +0.9 %), 2018 987 / 851 (+0.9 % / +1.5 %): within 2.1 % in every
+# year. Before, without NEE_fsd (sd = max(0.7, 0.2 |NEE|) everywhere), they were 4-8 % (GPP)
+# and 4-11 % (Reco) below REddyProc in every year (see docs/partitioning.md, "Daytime parity").
 SUM_REL_TOL = 0.05  # the bar: within 5 %, about the REddyProc night-vs-day GPP difference
-SUM_GAP_REASON = (
-    "annual GPP_DT/Reco_DT 4-11 % below REddyProc in every year: the fit weights. REddyProc "
-    "weights NEE by MDS NEE_fsd, the project's MDS has none, so sd = max(0.7, 0.2|NEE|) "
-    "down-weights midday fluxes (lower beta0 and rb). Measured on 2016 with a constant sd of "
-    "1.5 instead: 2264 / 2039 vs 2247 / 1976 (+0.8 % / +3.2 %); see docs/partitioning.md"
-)
+SUM_GUARD_REL = 0.03  # regression guard: about 1.3 x the largest measured gap (2.1 %)
 
 
 def _fill_met(table: pd.DataFrame) -> pd.DataFrame:
@@ -71,7 +70,9 @@ def per_year() -> dict[int, dict[str, float]]:
     years = clean[schema.TIMESTAMP_START].dt.year
     out: dict[int, dict[str, float]] = {}
     for year in REDDYPROC:
-        table = _fill_met(clean[years == year].reset_index(drop=True))
+        year_rows = clean[years == year].reset_index(drop=True)
+        table = _fill_met(year_rows)
+        table[dt.NEE_SD] = mds_fill_all(year_rows).nee_fsd  # NEE_fsd, FillAll as REddyProc
         res = dt.partition_daytime(table, site, source=raw)
         first = int(np.flatnonzero(np.isfinite(table[schema.NEE].to_numpy()))[0])
         b = res.summary["blocks"][str(year)]
@@ -97,20 +98,19 @@ def test_window_parameters_near_reddyproc(
     m = per_year[year]
     _, _, n_ref, alpha, beta, k, rb, e0 = REDDYPROC[year]
     assert m["n_gpp"] == m["n_rows"]  # a GPP_DT and Reco_DT at every half hour
-    # measured: windows 88-161 vs 93-157 (within 6 %)
-    assert m["windows"] == pytest.approx(n_ref, rel=0.06)
+    # measured: windows 64-159 vs 64-157 (within 1.4 %)
+    assert m["windows"] == pytest.approx(n_ref, rel=0.02)
     # measured: E0 equal to the reference's 0.1 K in 2014, 2016, 2017, 2018; 2013 +20 K,
     # 2015 -16 K (the Gaussian-process smoothing found another likelihood optimum)
     assert abs(m["e0"] - e0) <= 25.0
-    # measured: alpha -12 .. +7 %, beta0 -16 .. -2 %, k 0.011-0.023 vs 0.012-0.031,
-    # R_ref -12 .. -2 % (all tolerances about 1.3 x the largest measured gap)
-    assert m["alpha"] == pytest.approx(alpha, rel=0.16)
-    assert m["beta"] == pytest.approx(beta, rel=0.22)
-    assert m["k"] == pytest.approx(k, abs=0.011)
-    assert m["rb"] == pytest.approx(rb, rel=0.15)
+    # measured: alpha -4.3 .. +4.6 %, beta0 -4.3 .. +4.6 %, k -0.0007 .. +0.0023 off,
+    # R_ref -5.7 .. +5.2 % (all tolerances about 1.3 x the largest measured gap)
+    assert m["alpha"] == pytest.approx(alpha, rel=0.06)
+    assert m["beta"] == pytest.approx(beta, rel=0.06)
+    assert m["k"] == pytest.approx(k, abs=0.003)
+    assert m["rb"] == pytest.approx(rb, rel=0.075)
 
 
-@pytest.mark.xfail(strict=True, reason=SUM_GAP_REASON)
 @pytest.mark.parametrize("year", list(REDDYPROC))
 def test_annual_sums_match_reddyproc(year: int, per_year: dict[int, dict[str, float]]) -> None:
     m = per_year[year]
@@ -123,8 +123,8 @@ def test_annual_sums_match_reddyproc(year: int, per_year: dict[int, dict[str, fl
 def test_annual_sums_within_the_measured_gap(
     year: int, per_year: dict[int, dict[str, float]]
 ) -> None:
-    """A regression guard on the measured gap (not the parity bar): 0-12 % below REddyProc."""
+    """A regression guard on the measured gap (tighter than the parity bar): within 3 %."""
     m = per_year[year]
     gpp_ref, reco_ref = REDDYPROC[year][:2]
-    assert 0.88 * gpp_ref <= m["gpp"] <= gpp_ref
-    assert 0.88 * reco_ref <= m["reco"] <= reco_ref
+    assert m["gpp"] == pytest.approx(gpp_ref, rel=SUM_GUARD_REL)
+    assert m["reco"] == pytest.approx(reco_ref, rel=SUM_GUARD_REL)

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from tests.integration.reference_prep import prepared_us_tw3
 
 from pernn import schema
-from pernn.baselines.mds import mds_fill_missing
+from pernn.baselines.mds import mds_fill_all, mds_fill_missing
 from pernn.config import PROJECT_ROOT
 
 pytestmark = pytest.mark.slow
@@ -158,3 +158,20 @@ def test_mds_fills_the_gaps_like_reddyproc(
     assert n - within.sum() <= MAX_OFF, f"more than {MAX_OFF} points beyond {TOL:g}\n{summary}"
     assert (dev <= bound).all(), f"points beyond the fixture's rounding\n{summary}"
     assert (source[~gap] == "observed").all()
+
+
+def test_fill_all_keeps_nee_f_and_gives_nee_fsd_at_every_observed_point(
+    year_table: pd.DataFrame,
+    filled: tuple[NDArray[np.float64], NDArray[np.object_]],
+) -> None:
+    """``sMDSGapFill(FillAll = TRUE)`` as REddyProc (the reference's setting): NEE_f the same
+    as above to the bit, and an MDS estimate with NEE_fsd (sample sd of >= 2 donors) and
+    NEE_fnum at every half hour, observed ones included (the fixture holds no NEE_fsd to compare
+    with; the daytime parity uses it)."""
+    every = mds_fill_all(year_table)
+    assert every.nee_f.tobytes() == filled[0].tobytes()
+    assert (every.source != "none").all()
+    assert (every.nee_fnum >= 2).all()
+    assert np.isfinite(every.nee_fsd).all() and (every.nee_fsd >= 0.0).all()
+    gap = year_table[schema.NEE].isna().to_numpy()
+    assert every.nee_fall[gap].tobytes() == filled[0][gap].tobytes()

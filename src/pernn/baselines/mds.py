@@ -15,6 +15,14 @@ Tolerances: Tair ±2.5 °C, VPD ±5 hPa, Rg ±50 W m-2 limited to [20, 50] by th
 whole record; values filled before are never donors (REddyProc draws on the original data only).
 :func:`mds_fill_missing` runs it over a whole table as ``sMDSGapFill`` does;
 ``tests/integration/test_mds_parity.py`` checks it against REddyProc 1.3.3 on US-Tw3 2016.
+
+Uncertainty, as REddyProc 1.3.3 (``sFillLUT``, ``sFillMDC`` with the default
+``calculate_gapstats_Reichstein05``): with each estimate, the sample standard deviation of its
+donors (R's ``sd``, ddof = 1; ``VAR_fsd``) and their number (``VAR_fnum``), see
+:func:`mds_fill_points_stats`. With ``FillAll = TRUE`` (REddyProc's default) every record is
+filled, observed ones too, by the same attempts from the same donors, the record itself among
+them; :func:`mds_fill_all` does that and gives ``NEE_fsd`` at observed rows, which the daytime
+partitioning uses as the NEE uncertainty.
 """
 
 from __future__ import annotations
@@ -52,14 +60,28 @@ def _attempts() -> list[tuple[str, int]]:
 ATTEMPTS = _attempts()
 
 
-def mds_fill_points(
+@dataclass(frozen=True)
+class MDSStats:
+    """MDS estimates with REddyProc's statistics of the donors behind each (``VAR_fall``,
+    ``VAR_fsd``, ``VAR_fnum``): ``values`` their mean, ``sd`` their sample standard deviation
+    (R's ``sd``, ddof = 1), ``n`` their count (0 and NaN where no attempt found donors) and
+    ``source`` the attempt (``none`` where none did)."""
+
+    values: NDArray[np.float64]
+    sd: NDArray[np.float64]
+    n: NDArray[np.int64]
+    source: NDArray[np.object_]
+
+
+def _mds_points(
     table: pd.DataFrame,
     targets: NDArray[np.int64],
     exclude: tuple[int, int],
-    cfg: MDSConfig = MDSConfig(),
-) -> tuple[NDArray[np.float64], NDArray[np.object_]]:
-    """MDS estimates at grid positions ``targets``; rows ``exclude = [a, b)`` (the gap) are no
-    donors. Returns the values and which attempt produced each (e.g. ``lut3±7d``)."""
+    cfg: MDSConfig,
+    with_sd: bool,
+) -> MDSStats:
+    """The MDS search shared by :func:`mds_fill_points` and :func:`mds_fill_points_stats`; the
+    donors' sd and count are computed only ``with_sd`` (they never change the values)."""
     nee = table[schema.NEE].to_numpy(np.float64)
     rg = table[schema.SW_IN].to_numpy(np.float64)
     ta = table[schema.TA].to_numpy(np.float64)
@@ -75,6 +97,8 @@ def mds_fill_points(
     d_met1 = np.isfinite(d_rg)
 
     values = np.full(targets.size, np.nan)
+    sd = np.full(targets.size, np.nan)
+    count = np.zeros(targets.size, dtype=np.int64)
     source = np.full(targets.size, "none", dtype=object)
     for k, i in enumerate(targets):
         have3 = np.isfinite(rg[i]) and np.isfinite(ta[i]) and np.isfinite(vpd[i])
@@ -108,10 +132,37 @@ def mds_fill_points(
                 ok = np.minimum(dh, 24.0 - dh) <= cfg.mdc_hour_tol
             n = int(ok.sum())
             if n >= cfg.min_values:
-                values[k] = float(d_nee[sl][ok].mean())
+                chosen = d_nee[sl][ok]
+                values[k] = float(chosen.mean())
+                if with_sd:
+                    sd[k] = float(chosen.std(ddof=1))
+                    count[k] = n
                 source[k] = f"{kind}±{days}d"
                 break
-    return values, source
+    return MDSStats(values=values, sd=sd, n=count, source=source)
+
+
+def mds_fill_points(
+    table: pd.DataFrame,
+    targets: NDArray[np.int64],
+    exclude: tuple[int, int],
+    cfg: MDSConfig = MDSConfig(),
+) -> tuple[NDArray[np.float64], NDArray[np.object_]]:
+    """MDS estimates at grid positions ``targets``; rows ``exclude = [a, b)`` (the gap) are no
+    donors. Returns the values and which attempt produced each (e.g. ``lut3±7d``)."""
+    res = _mds_points(table, targets, exclude, cfg, with_sd=False)
+    return res.values, res.source
+
+
+def mds_fill_points_stats(
+    table: pd.DataFrame,
+    targets: NDArray[np.int64],
+    exclude: tuple[int, int],
+    cfg: MDSConfig = MDSConfig(),
+) -> MDSStats:
+    """:func:`mds_fill_points` with the donors' sample sd and count, as REddyProc's ``sFillLUT``
+    and ``sFillMDC`` report them (``VAR_fsd``, ``VAR_fnum``); the values are the same."""
+    return _mds_points(table, targets, exclude, cfg, with_sd=True)
 
 
 def mds_fill_missing(
@@ -130,3 +181,31 @@ def mds_fill_missing(
     how = np.full(len(table), "observed", dtype=object)
     how[targets] = source
     return filled, how
+
+
+@dataclass(frozen=True)
+class MDSFillAll:
+    """:func:`mds_fill_all` per row of the table: ``nee_f`` (observation, else MDS: as
+    :func:`mds_fill_missing`), and the MDS estimate at every row with its donors' statistics
+    (REddyProc's ``NEE_fall``, ``NEE_fsd``, ``NEE_fnum``) and ``source`` (its attempt)."""
+
+    nee_f: NDArray[np.float64]
+    nee_fall: NDArray[np.float64]
+    nee_fsd: NDArray[np.float64]
+    nee_fnum: NDArray[np.int64]
+    source: NDArray[np.object_]
+
+
+def mds_fill_all(table: pd.DataFrame, cfg: MDSConfig = MDSConfig()) -> MDSFillAll:
+    """REddyProc's ``sMDSGapFill(FillAll = TRUE)``: every row is filled, observed ones too (to
+    estimate the uncertainty), with the same attempts and the same donors, all observed NEE of
+    ``table``: an observed row is one of its own donors, as in ``sFillLUT`` and ``sFillMDC``.
+    ``nee_fsd`` is the sample sd (ddof = 1) of the donors, ``nee_fnum`` their count. Gap rows
+    get the values of :func:`mds_fill_missing`. Unlike REddyProc, gaps longer than 60 days are
+    filled too (REddyProc leaves them, and their ``NEE_fsd``, missing)."""
+    nee = table[schema.NEE].to_numpy(np.float64)
+    res = mds_fill_points_stats(table, np.arange(len(table), dtype=np.int64), (0, 0), cfg)
+    filled = np.where(np.isfinite(nee), nee, res.values)
+    return MDSFillAll(
+        nee_f=filled, nee_fall=res.values, nee_fsd=res.sd, nee_fnum=res.n, source=res.source
+    )
