@@ -1079,3 +1079,87 @@ def _check_input(df: pd.DataFrame, source: str | Path) -> None:
     for col in REQUIRED_COLUMNS[1:]:
         if not pd.api.types.is_numeric_dtype(df[col]):
             raise DataError(source, f"not numeric (dtype {df[col].dtype})", column=col)
+
+
+# --------------------------------------------------------------------------------------------
+# the stage: drivers and NEE uncertainty by MDS, then the partitioning, per calendar year
+
+
+def prepare_inputs(df: pd.DataFrame) -> pd.DataFrame:
+    """The inputs REddyProc's ``sGLFluxPartition`` gets, per calendar year alone (as the
+    references ran): Rg, Tair and VPD gap-filled by MDS (``FillAll = FALSE``: observations kept,
+    each variable filled from its own donors) and the NEE uncertainty :data:`NEE_SD` from the
+    MDS with ``FillAll = TRUE`` on the measured NEE (:func:`pernn.baselines.mds.mds_fill_all`).
+    NEE itself stays measured: only measured NEE is fitted."""
+    from pernn.baselines.mds import mds_fill_all, mds_fill_missing
+
+    out = df.copy()
+    sd = np.full(len(df), np.nan)
+    years = df[schema.TIMESTAMP_START].dt.year.to_numpy()
+    for year in np.unique(years):
+        rows = np.flatnonzero(years == year)
+        part = df.iloc[rows].reset_index(drop=True)
+        for col in (schema.SW_IN, schema.TA, schema.VPD):
+            tmp = part.copy()
+            tmp[schema.NEE] = part[col]
+            out.iloc[rows, out.columns.get_loc(col)] = mds_fill_missing(tmp)[0]
+        sd[rows] = mds_fill_all(part).nee_fsd
+    out[NEE_SD] = sd
+    return out
+
+
+def annual_sums(result: DaytimeResult) -> dict[str, dict[str, float]]:
+    """GPP_DT and RECO_DT per calendar year in g C m-2 (µmol m-2 s-1 x 1800 s x 12.011e-6 g C
+    per µmol, per half hour), from each year's first measured NEE, with the half hours counted."""
+    t = result.table
+    step_s = float(
+        (t[schema.TIMESTAMP_START].diff().median() / pd.Timedelta(seconds=1))
+        if len(t) > 1
+        else schema.STEP_MINUTES * 60
+    )
+    out: dict[str, dict[str, float]] = {}
+    years = t[schema.TIMESTAMP_START].dt.year
+    for year, part in t.groupby(years):
+        measured = np.flatnonzero(np.isfinite(part[schema.NEE].to_numpy()))
+        if measured.size == 0:
+            continue
+        sl = part.iloc[measured[0] :]
+        out[str(year)] = {
+            "gpp_dt_gc_m2": float(np.nansum(sl[GPP_DT].to_numpy()) * step_s * C_G_PER_UMOL),
+            "reco_dt_gc_m2": float(np.nansum(sl[RECO_DT].to_numpy()) * step_s * C_G_PER_UMOL),
+            "n_half_hours": float(len(sl)),
+            "n_filled": float(np.isfinite(sl[GPP_DT].to_numpy()).sum()),
+        }
+    return out
+
+
+OUTPUT_COLUMNS = (schema.TIMESTAMP_START, schema.TIMESTAMP_END, NEE_SD, GPP_DT, RECO_DT, DT_QC)
+
+
+def run_partition_daytime(
+    inp: Path, out: Path, windows_out: Path, report: Path, cfg: DaytimeConfig = DaytimeConfig()
+) -> DaytimeResult:
+    """File level (stage ``partition_day_flux``): read the clean table, prepare the inputs
+    (:func:`prepare_inputs`), partition, and write the half-hourly GPP_DT / RECO_DT table, the
+    per-window parameters (CSV) and a JSON summary with the annual sums, each atomically."""
+    from pernn import io
+    from pernn.flux.readers import site_meta_from_attrs
+
+    df = io.read_parquet(inp)
+    site = site_meta_from_attrs(df.attrs, inp)
+    prepared = prepare_inputs(df)
+    result = partition_daytime(prepared, site, cfg, source=inp)
+    cols = [c for c in OUTPUT_COLUMNS if c in result.table.columns]
+    io.write_parquet(result.table[cols], out, stable_floats=True)
+    io.write_csv(result.windows, windows_out, index=False, stable_floats=True)
+    summary = {**result.summary, "annual_sums": annual_sums(result)}
+    io.write_json(summary, report, float_digits=10)
+    for year, s in summary["annual_sums"].items():
+        log.info(
+            "%s %s: GPP_DT %.0f, Reco_DT %.0f g C m-2",
+            site.site_id,
+            year,
+            s["gpp_dt_gc_m2"],
+            s["reco_dt_gc_m2"],
+        )
+    return result

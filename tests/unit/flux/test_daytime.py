@@ -179,3 +179,34 @@ def test_window_without_enough_day_data_is_reported() -> None:
     assert (status == "too_few_points").sum() >= 2
     assert (status == dt.OK).sum() >= 3
     assert np.isfinite(res.table[dt.GPP_DT]).all()  # held from the first good window
+
+
+def test_stage_on_the_real_us_tw3_fortnight_writes_every_output(tmp_path) -> None:
+    """The file-level stage on the real US-Tw3 slice (14 days, missing NEE and drivers):
+    drivers and NEE_fsd by MDS, a GPP_DT and Reco_DT at every half hour, sums in the report."""
+    from flux_helpers import US_SLICE, site
+
+    from pernn import io
+    from pernn.flux import clean
+    from pernn.flux.config import CleanConfig, IngestConfig
+    from pernn.flux.readers import read_flux_file
+
+    raw = read_flux_file(US_SLICE, "US-Tw3", site(), IngestConfig())
+    table, _ = clean.clean_table(raw, CleanConfig(), 30, US_SLICE)
+    inp = io.write_parquet(table, tmp_path / "clean.parquet")
+    out, win, rep = tmp_path / "day.parquet", tmp_path / "w.csv", tmp_path / "day.json"
+    result = dt.run_partition_daytime(inp, out, win, rep)
+    day = io.read_parquet(out)
+    assert list(day.columns) == list(dt.OUTPUT_COLUMNS)
+    assert len(day) == len(table)
+    assert day[dt.GPP_DT].notna().all() and day[dt.RECO_DT].notna().all()
+    assert (day[dt.NEE_SD].dropna() >= 0).all() and day[dt.NEE_SD].notna().mean() > 0.9
+    summary = io.read_json(rep)
+    (year,) = summary["annual_sums"]
+    sums = summary["annual_sums"][year]
+    # the sums are the half-hourly values x 1800 s x 12.011e-6 g C per µmol
+    measured = np.flatnonzero(table[schema.NEE].notna().to_numpy())[0]
+    gpp = result.table[dt.GPP_DT].to_numpy()[measured:].sum() * 1800 * 12.011e-6
+    assert sums["gpp_dt_gc_m2"] == pytest.approx(gpp, rel=1e-6)
+    assert sums["gpp_dt_gc_m2"] > 0 and sums["reco_dt_gc_m2"] > 0
+    assert len(pd.read_csv(win)) == len(result.windows)
