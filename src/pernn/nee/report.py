@@ -353,7 +353,12 @@ def parameter_table(inp: Inputs, cfg: ReportNeeConfig) -> str:
 def findings(inp: Inputs, cfg: ReportNeeConfig) -> list[str]:
     """Plain statements computed from the numbers, including where PERNN loses."""
     out = []
-    mae = {m: s["test/mae"]["mean"] for m, s in inp.summaries.items() if "test/mae" in s}
+    # one step ahead: the paper's driver set only (the rows Table 3 scores every model on)
+    mae = {
+        m: inp.summaries[m]["test/mae"]["mean"]
+        for m in models_with(inp, "paper")
+        if "test/mae" in inp.summaries[m]
+    }
     if "persistence" in inp.reference:
         mae["persistence"] = inp.reference["persistence"]["test/mae"]
     ranked = sorted(mae, key=lambda m: mae[m])
@@ -634,7 +639,9 @@ def write_report(
         "the observed night half-hours inside them, **every filler on the same points**. Where a "
         "filler cannot predict (a driver it needs is missing), the fallback filler "
         f"({name(str(inp.scores.get('fallback', 'mds')), cfg)}) stands in and the combination is "
-        "scored; `own %` is the share of the points the filler predicted itself. A second table "
+        "scored; `own %` is the share of the points the filler predicted itself. One table per "
+        "driver set: the gap-filling models use meteorology only; the paper's set includes "
+        "eddy-covariance fluxes, which are missing inside a gap as NEE is. A table "
         "scores only the points every filler predicts itself. Values are the mean over "
         "placements (of the mean over seeds) ± the sd over placements. Each network's fill "
         "variant (roll-out of the one-step model; its Lloyd-Taylor Reco alone, 'driver-only'; "
