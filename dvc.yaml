@@ -109,6 +109,30 @@ stages:
         - reports/flux/${key}/partition.json:
             cache: false
 
+  partition_day_flux:             # daytime partitioning as REddyProc (docs/partitioning.md)
+    foreach: ${flux_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/partition_day_flux.py --in data/interim/flux/${key}/clean.parquet
+        --out data/processed/flux/${key}/partitioned_day.parquet
+        --report reports/flux/${key}/partition_day.json
+        --windows data/processed/flux/${key}/partition_day_windows.csv
+      deps:
+        - pipelines/partition_day_flux.py
+        - src/pernn/flux/daytime.py
+        - src/pernn/flux/lloyd_taylor.py
+        - src/pernn/flux/solar.py
+        - src/pernn/baselines/mds.py
+        - data/interim/flux/${key}/clean.parquet
+      params:
+        - partition_day_flux
+      outs:
+        - data/processed/flux/${key}/partitioned_day.parquet
+        - data/processed/flux/${key}/partition_day_windows.csv
+      metrics:
+        - reports/flux/${key}/partition_day.json:
+            cache: false
+
   targets_flux:
     foreach: ${flux_sites}
     do:
@@ -565,12 +589,21 @@ stages:
         --out results/nee/${item} --metrics metrics/nee/eval/${item}.json
       deps:
         - pipelines/evaluate_nee.py
-        - src/pernn/nee
+        - src/pernn/nee/config.py   # the modules evaluation runs (not scoring or the report)
+        - src/pernn/nee/data.py
+        - src/pernn/nee/evaluate.py
+        - src/pernn/nee/gaps.py
+        - src/pernn/nee/predictors.py
+        - src/pernn/nee/stages.py
+        - src/pernn/nn
+        - src/pernn/baselines/trees.py
         - src/pernn/metrics.py
         - src/pernn/baselines/mds.py
         - models/nee/${item}
         - metrics/nee/train/${item}.json
         - data/processed/flux/${nee_data.site}/model_table.parquet
+        - data/processed/flux/${nee_data.site}/train.parquet   # training means (the anchor start)
+        - data/processed/flux/${nee_data.site}/val.parquet
         - data/processed/flux/${nee_data.site}/test.parquet
         - data/processed/nee/gaps.parquet
       params:
@@ -591,10 +624,17 @@ stages:
       --out results/nee/reference --metrics metrics/nee/reference.json
     deps:
       - pipelines/evaluate_nee_reference.py
-      - src/pernn/nee
+      - src/pernn/nee/config.py     # the modules the reference fillers run
+      - src/pernn/nee/data.py
+      - src/pernn/nee/evaluate.py
+      - src/pernn/nee/gaps.py
+      - src/pernn/nee/stages.py
+      - src/pernn/flux/lloyd_taylor.py
       - src/pernn/baselines/mds.py
       - src/pernn/metrics.py
       - data/processed/flux/${nee_data.site}/model_table.parquet
+      - data/processed/flux/${nee_data.site}/train.parquet   # the training mean rb
+      - data/processed/flux/${nee_data.site}/val.parquet
       - data/processed/flux/${nee_data.site}/test.parquet
       - data/processed/nee/gaps.parquet
     params:

@@ -183,6 +183,9 @@ clean_flux:
     max_temp_ustar_corr: 0.4
     min_points_per_class: 100
 
+partition_day_flux: {}            # daytime method (Lasslop 2010 as REddyProc; pernn.flux.daytime.DaytimeConfig
+                                  # lists every setting with REddyProc's default)
+
 targets_flux:
   valid_requires: [nee_umol_m2_s, ta_degc]   # target_valid: these present at t and t+1
 

@@ -4,15 +4,17 @@ case_study: nee
 model: fcnn
 tuned: true
 reason: ''
-study: nee-fcnn-03bc01a4
+study: nee-fcnn-be5827fb
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 10
-best_value: 0.4785830080509186
-default_value: 0.5079501867294312
+best_value: 0.4766090512275696
+default_value: 0.5068575143814087
 n_complete: 9
 n_pruned: 3
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
   lr: 0.0030924173787923444
   batch_size: 64

@@ -4,15 +4,17 @@ case_study: nee
 model: penn
 tuned: true
 reason: ''
-study: nee-penn-1b683098
+study: nee-penn-4047e0e0
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 7
-best_value: 0.4962972402572632
-default_value: 0.5028913617134094
+best_value: 0.49627867341041565
+default_value: 0.5029389262199402
 n_complete: 10
 n_pruned: 2
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
   lr: 0.0007220985940389927
   batch_size: 512

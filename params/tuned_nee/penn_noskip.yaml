@@ -4,15 +4,17 @@ case_study: nee
 model: penn_noskip
 tuned: true
 reason: ''
-study: nee-penn_noskip-75aae674
+study: nee-penn_noskip-113c66ec
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 10
-best_value: 0.4985940158367157
-default_value: 0.5034913420677185
+best_value: 0.49792781472206116
+default_value: 0.5034931302070618
 n_complete: 8
 n_pruned: 4
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
   lr: 0.002150206177031485
   batch_size: 256

@@ -4,15 +4,17 @@ case_study: nee
 model: pernn
 tuned: true
 reason: ''
-study: nee-pernn-262c8bed
+study: nee-pernn-63cd7f1a
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 10
-best_value: 0.44984957575798035
-default_value: 0.4780717194080353
+best_value: 0.45858755707740784
+default_value: 0.4806853234767914
 n_complete: 8
 n_pruned: 4
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
   lr: 0.0050669234204897716
   batch_size: 256

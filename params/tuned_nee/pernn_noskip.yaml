@@ -4,15 +4,17 @@ case_study: nee
 model: pernn_noskip
 tuned: true
 reason: ''
-study: nee-pernn_noskip-52823f3b
+study: nee-pernn_noskip-485d3d68
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 0
-best_value: 0.4711878001689911
-default_value: 0.4711878001689911
+best_value: 0.4695684611797333
+default_value: 0.4695684611797333
 n_complete: 7
 n_pruned: 5
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
   lr: 0.001
   batch_size: 256

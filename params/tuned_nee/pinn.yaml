@@ -4,38 +4,40 @@ case_study: nee
 model: pinn
 tuned: true
 reason: ''
-study: nee-pinn-0169ee47
+study: nee-pinn-ce768363
 metric: val/nee_next_mae
 direction: minimize
-best_trial: 0
-best_value: 0.47968173027038574
-default_value: 0.47968173027038574
+best_trial: 4
+best_value: 0.4719190299510956
+default_value: 0.47548431158065796
 n_complete: 6
 n_pruned: 6
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
-  lr: 0.001
-  batch_size: 256
-  encoder.width: 32
-  encoder.depth: 2
-  heads.width: 16
+  lr: 0.0006163114368907038
+  batch_size: 64
+  encoder.width: 61
+  encoder.depth: 3
+  heads.width: 8
   heads.depth: 1
-  direct.width: 16
+  direct.width: 42
   direct.depth: 1
-  aux_weight: 0.1
-  physics_weight: 1.0
-  warm_start_epochs: 40
-  patience: 30
+  aux_weight: 0.0899308468453979
+  physics_weight: 0.35465962640887994
+  warm_start_epochs: 50
+  patience: 25
 overrides:
-  train.lr: 0.001
-  train.batch_size: 256
-  model.net.encoder.hidden: [32, 32]
-  model.net.heads.k.block.hidden: [16]
-  model.net.heads.dT.block.hidden: [16]
-  model.net.direct.block.hidden: [16]
-  phase.end_to_end.losses.e0: 0.1
-  phase.end_to_end.losses.rb: 0.1
-  phase.end_to_end.losses.dta_dt: 0.1
-  phase.end_to_end.losses.physics.weight: 1.0
-  phase.warm_start.epochs: 40
-  phase.end_to_end.early_stopping.patience: 30
+  train.lr: 0.0006163114368907038
+  train.batch_size: 64
+  model.net.encoder.hidden: [61, 61, 61]
+  model.net.heads.k.block.hidden: [8]
+  model.net.heads.dT.block.hidden: [8]
+  model.net.direct.block.hidden: [42]
+  phase.end_to_end.losses.e0: 0.0899308468453979
+  phase.end_to_end.losses.rb: 0.0899308468453979
+  phase.end_to_end.losses.dta_dt: 0.0899308468453979
+  phase.end_to_end.losses.physics.weight: 0.35465962640887994
+  phase.warm_start.epochs: 50
+  phase.end_to_end.early_stopping.patience: 25

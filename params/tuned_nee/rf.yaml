@@ -4,15 +4,17 @@ case_study: nee
 model: rf
 tuned: true
 reason: ''
-study: nee-rf-fa25c9e3
+study: nee-rf-fb4fe5c4
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 3
-best_value: 0.5097200337370421
-default_value: 0.5570348270681681
+best_value: 0.5102561289506181
+default_value: 0.5582802290494947
 n_complete: 12
 n_pruned: 0
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
   n_estimators: 450
   min_samples_leaf: 5

@@ -4,15 +4,17 @@ case_study: nee
 model: xgb
 tuned: true
 reason: ''
-study: nee-xgb-f2f9274f
+study: nee-xgb-b7b652ad
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 11
-best_value: 0.508059992216206
-default_value: 0.5149454469556168
+best_value: 0.5058746235799706
+default_value: 0.5126942185150828
 n_complete: 12
 n_pruned: 0
 n_failed: 0
+data_source: US-Tw3
+data_version: 4dcf4b8e74b5
 params:
   n_estimators: 300
   max_depth: 4
