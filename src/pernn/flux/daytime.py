@@ -44,6 +44,7 @@ from scipy.optimize import minimize
 from pernn import schema
 from pernn.errors import ConfigError, DataError
 from pernn.flux import lloyd_taylor as lt
+from pernn.flux.partition import check_input
 from pernn.flux.solar import local_standard_time, potential_radiation_for_intervals
 
 log = logging.getLogger(__name__)
@@ -950,7 +951,7 @@ def partition_daytime(
     (°C), Rg (W m-2) and VPD (hPa); pass gap-filled meteorology as REddyProc does (its fits and
     predictions use ``Tair_f``, ``VPD_f``, ``Rg_f``). The optional column :data:`NEE_SD` is the
     NEE uncertainty (MDS ``NEE_fsd``); where it is missing, ``max(0.7, 0.2 |NEE|)``."""
-    _check_input(df, source)
+    check_input(df, source, REQUIRED_COLUMNS, "daytime partitioning")
     ts = df[schema.TIMESTAMP_START]
     step = ts.diff().median() if len(df) > 1 else pd.Timedelta(minutes=schema.STEP_MINUTES)
     step_min = float(step / pd.Timedelta(minutes=1))
@@ -1047,38 +1048,6 @@ def _empty_windows() -> pd.DataFrame:
             "status": pd.Series(dtype="string"),
         }
     )
-
-
-def _check_input(df: pd.DataFrame, source: str | Path) -> None:
-    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
-    if missing:
-        raise DataError(
-            source,
-            f"missing required column(s) {missing} for daytime partitioning",
-            expected=f"columns {list(REQUIRED_COLUMNS)} (see pernn.schema)",
-        )
-    if len(df) == 0:
-        raise DataError(source, "empty table: nothing to partition")
-    ts = df[schema.TIMESTAMP_START]
-    if not isinstance(ts.dtype, pd.DatetimeTZDtype):
-        raise DataError(
-            source,
-            f"timestamps are not tz-aware (dtype {ts.dtype})",
-            column=schema.TIMESTAMP_START,
-            expected="tz-aware timestamps in local standard time",
-        )
-    bad = ts.diff().iloc[1:] <= pd.Timedelta(0)
-    if ts.isna().any() or bad.any():
-        raise DataError(
-            source,
-            "timestamps missing or not strictly increasing",
-            column=schema.TIMESTAMP_START,
-            n_rows=int(bad.sum() + ts.isna().sum()),
-            expected="unique, increasing interval starts (run clean_flux first)",
-        )
-    for col in REQUIRED_COLUMNS[1:]:
-        if not pd.api.types.is_numeric_dtype(df[col]):
-            raise DataError(source, f"not numeric (dtype {df[col].dtype})", column=col)
 
 
 # --------------------------------------------------------------------------------------------

@@ -119,7 +119,7 @@ def partition_nee(
     source: str | Path = "<table>",
 ) -> PartitionResult:
     """Partition half-hourly NEE into Reco and GPP (see the module docstring)."""
-    _check_input(df, source)
+    check_input(df, source)
     n = len(df)
     ts_start = df[schema.TIMESTAMP_START]
     step_min = _step_minutes(df, source)
@@ -547,13 +547,21 @@ def _empty_windows() -> pd.DataFrame:
     )
 
 
-def _check_input(df: pd.DataFrame, source: str | Path) -> None:
-    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+def check_input(
+    df: pd.DataFrame,
+    source: str | Path,
+    required: tuple[str, ...] = REQUIRED_COLUMNS,
+    what: str = "partitioning",
+) -> None:
+    """A partitioning's input: the ``required`` columns (timestamps first, then numeric ones),
+    rows present, tz-aware strictly increasing interval starts; a DataError naming what is
+    wrong otherwise (also used by the daytime partitioning)."""
+    missing = [c for c in required if c not in df.columns]
     if missing:
         raise DataError(
             source,
-            f"missing required column(s) {missing} for partitioning",
-            expected=f"columns {list(REQUIRED_COLUMNS)} (see pernn.schema)",
+            f"missing required column(s) {missing} for {what}",
+            expected=f"columns {list(required)} (see pernn.schema)",
         )
     if len(df) == 0:
         raise DataError(source, "empty table: nothing to partition")
@@ -583,7 +591,7 @@ def _check_input(df: pd.DataFrame, source: str | Path) -> None:
             examples=[str(t) for t in ts.iloc[1:][bad.to_numpy()].head(3)],
             expected="unique, increasing interval starts (run clean_flux first)",
         )
-    for col in (schema.NEE, schema.TA, schema.SW_IN):
+    for col in required[1:]:
         if not pd.api.types.is_numeric_dtype(df[col]):
             raise DataError(source, f"not numeric (dtype {df[col].dtype})", column=col)
 
