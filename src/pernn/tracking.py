@@ -53,8 +53,19 @@ def resolve_uri(uri: str) -> str:
     return uri
 
 
+# Files the pipeline itself writes and git tracks (DVC outputs with ``cache: false``, the lock,
+# DVC's .gitignore entries): a run changes them, so they do not make the code ``-dirty``.
+PIPELINE_OUTPUTS = ("dvc.lock", "metrics/", "reports/", "params/tuned_")
+
+
+def _is_pipeline_output(path: str) -> bool:
+    return path.startswith(PIPELINE_OUTPUTS) or path.endswith(".gitignore")
+
+
 def git_commit(root: Path = PROJECT_ROOT) -> str:
-    """Current commit (with ``-dirty`` when the work tree has changes), or ``unknown``."""
+    """Current commit, with ``-dirty`` when tracked files other than the pipeline's own outputs
+    (:data:`PIPELINE_OUTPUTS`) have uncommitted changes (a code or params change), or
+    ``unknown`` outside a git checkout."""
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "--short=12", "HEAD"],
@@ -64,16 +75,18 @@ def git_commit(root: Path = PROJECT_ROOT) -> str:
             check=True,
             timeout=10,
         ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "-z"],
             cwd=root,
             capture_output=True,
             text=True,
             check=True,
             timeout=10,
-        ).stdout.strip()
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+    paths = [entry[3:] for entry in changed.split("\0") if len(entry) > 3]
+    dirty = any(not _is_pipeline_output(p) for p in paths)
     return f"{sha}-dirty" if dirty else sha
 
 

@@ -63,3 +63,19 @@ def test_missing_and_new_files_are_named(repo):
     res = _status(repo)
     assert res["metrics/b.json"].status == "new"
     assert res["reports/nee/t.csv"].status == "missing"  # committed, no longer written
+
+
+def test_pipeline_outputs_do_not_make_the_commit_dirty_but_code_does(repo):
+    from pernn.tracking import git_commit
+
+    (repo / "src").mkdir()
+    (repo / "src" / "m.py").write_text("x = 1\n")
+    subprocess.run(["git", "-C", str(repo), "add", "."], check=True)
+    subprocess.run(["git", "-C", str(repo), "commit", "-qm", "code"], check=True)
+    clean = git_commit(repo)
+    assert not clean.endswith("-dirty") and clean != "unknown"
+    (repo / "metrics" / "a.json").write_text("{}")  # a stage rewrote its metrics
+    (repo / "reports" / "nee" / "t.csv").write_text("model,mae\n")
+    assert git_commit(repo) == clean
+    (repo / "src" / "m.py").write_text("x = 2\n")  # an uncommitted code change
+    assert git_commit(repo) == f"{clean}-dirty"
