@@ -662,8 +662,8 @@ stages:
     outs:
       - results/nee_scores/scores.csv
     metrics:
-      - metrics/nee/gaps.json:
-          cache: false
+      - metrics/nee/gaps.json:    # every filler x split x view x length (~0.5 MB): in the DVC
+          cache: true             # cache, not git; `dvc metrics show` still reads it
 
   report_nee:
     cmd: >-
