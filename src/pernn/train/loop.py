@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from pernn.progress import EpochProgress
 from pernn.train.losses import OUTPUT_PREFIX, LossSet, LossTermConfig, build_losses
 
 log = logging.getLogger(__name__)
@@ -200,8 +201,31 @@ def fit(
     seed: int,
     output: str,
     callbacks: Iterable[EpochCallback] = (),
+    progress: bool | EpochProgress = True,
 ) -> FitResult:
-    """Train ``model`` through ``cfg.phases`` with model selection on ``val``."""
+    """Train ``model`` through ``cfg.phases`` with model selection on ``val``.
+
+    ``progress`` shows epochs as they finish (:mod:`pernn.progress`: a bar on a terminal, a
+    log line every 30 s otherwise, ``$PERNN_PROGRESS`` decides); ``False`` shows nothing."""
+    if isinstance(progress, EpochProgress):
+        reporter = progress
+    else:
+        reporter = EpochProgress() if progress else EpochProgress("off")
+    with reporter:  # closes a phase's bar when training raises (a pruned trial)
+        return _fit(model, train, val, cfg, target_std, seed, output, callbacks, reporter)
+
+
+def _fit(
+    model: nn.Module,
+    train: Mapping[str, Tensor],
+    val: Mapping[str, Tensor],
+    cfg: TrainConfig,
+    target_std: Mapping[str, float],
+    seed: int,
+    output: str,
+    callbacks: Iterable[EpochCallback],
+    reporter: EpochProgress,
+) -> FitResult:
     gen = seed_everything(seed, cfg.threads)
     callbacks = list(callbacks)
     n = _n_rows(train)
@@ -226,6 +250,7 @@ def fit(
         best_value, best_epoch, best_state, wait = math.inf, -1, None, 0
         stopped_by = "epochs"
         t_phase = time.perf_counter()
+        reporter.start_phase(phase.name, phase.epochs, es.monitor, es.mode)
         epoch = -1
         for epoch in range(phase.epochs):
             t0 = time.perf_counter()
@@ -268,6 +293,7 @@ def fit(
             result.history.append(row)
             for cb in callbacks:
                 cb(phase.name, epoch, global_epoch, metrics)
+            reporter.epoch(epoch, metrics)
             global_epoch += 1
             if not math.isfinite(metrics["train/loss"]):
                 log.warning("%s: non-finite train loss at epoch %d; stopping", phase.name, epoch)
@@ -292,6 +318,7 @@ def fit(
             if phase.early_stopping is not None and wait >= es.patience:
                 stopped_by = "early_stopping"
                 break
+        reporter.end_phase(stopped_by)
         if best_state is not None:
             model.load_state_dict(best_state)
         result.phases.append(

@@ -31,9 +31,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pernn import io
+from pernn.overrides import TunedFile, write_tuned
+from pernn.progress import ENV_MODE, TrialProgress, resolve_mode
 from pernn.tune.casestudy import CaseStudy
 from pernn.tune.config import ExecutionConfig, load_execution_config, redact, resolve_storage
-from pernn.tune.overrides import TunedFile, write_tuned
 from pernn.tune.runs import TrialRuns
 from pernn.tune.worker import (
     DEFAULT_ATTR,
@@ -178,8 +179,25 @@ def run_workers(
     budget: int,
     workers: int,
     deadline: float | None,
+    study: optuna.Study | None = None,
 ) -> list[int]:
-    """``workers`` worker processes on one study; returns their exit codes."""
+    """``workers`` worker processes on one study; returns their exit codes.
+
+    On a terminal (progress mode ``bar``) the workers show no progress of their own and this
+    process shows one bar for the study's trials (polling ``study``, when given); otherwise
+    each worker logs its own progress lines."""
+    env, watch = None, None
+    if resolve_mode() == "bar":
+        env = {**os.environ, ENV_MODE: "off"}  # one bar on the terminal, not one per worker
+        if study is not None:
+            n = counts(study)
+            watch = TrialProgress(
+                budget,
+                label=study_name,
+                metric=case.config.metric,
+                initial=n["COMPLETE"] + n["PRUNED"],
+                mode="bar",
+            )
     with tempfile.TemporaryDirectory(prefix="pernn-tune-") as tmp:
         params_file = io.write_yaml(dict(case.params), Path(tmp) / "params.yaml")
         procs: list[subprocess.Popen[bytes]] = []
@@ -188,12 +206,18 @@ def run_workers(
                 cmd = _worker_cmd(
                     case, model, params_file, storage_url, study_name, budget, i, deadline
                 )
-                procs.append(subprocess.Popen(cmd, start_new_session=True))
+                procs.append(subprocess.Popen(cmd, start_new_session=True, env=env))
             log.info("%s: %d workers (pids %s)", study_name, workers, [p.pid for p in procs])
+            shown = time.monotonic()
             while any(p.poll() is None for p in procs):
                 time.sleep(0.2)  # polling reaps a killed worker at once (no zombie pid)
+                if watch is not None and study is not None and time.monotonic() - shown >= 2:
+                    watch.show(study)
+                    shown = time.monotonic()
         finally:
             _stop(procs)
+            if watch is not None:
+                watch.close()
     codes = [int(p.returncode) for p in procs]
     for i, code in enumerate(codes):
         if code != 0:
@@ -287,7 +311,9 @@ def tune(
                 if n_workers == 1:
                     run_worker(case, model, cfg, url, study.study_name, budget, 0, deadline)
                 else:
-                    run_workers(case, model, url, study.study_name, budget, n_workers, deadline)
+                    run_workers(
+                        case, model, url, study.study_name, budget, n_workers, deadline, study
+                    )
         finally:
             sweep(study, lost)
             runs.reconcile(study)

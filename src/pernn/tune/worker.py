@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pernn.errors import PernnError
+from pernn.progress import TrialProgress
 from pernn.tune.casestudy import CaseStudy, TrialContext, load_case_study
 from pernn.tune.config import ExecutionConfig, StudyConfig
 from pernn.tune.runs import FAILURE_TAG, TrialRuns
@@ -321,43 +322,58 @@ def run_worker(
     log.info(
         "worker %d on %s (pid %d, sampler seed %d)", worker_index, study_name, os.getpid(), seed
     )
-    while True:
-        sweep(study, lost)
-        n = counts(study)
-        done = n["COMPLETE"] + n["PRUNED"]
-        if done >= budget:
-            break
-        if deadline is not None and time.time() >= deadline:
-            log.info(
-                "worker %d: study timeout reached with %d/%d trials", worker_index, done, budget
+    n = counts(study)
+    progress = TrialProgress(
+        budget,
+        label=study_name if worker_index == 0 else f"{study_name} (worker {worker_index})",
+        metric=case.config.metric,
+        initial=n["COMPLETE"] + n["PRUNED"],
+    )
+    with progress:
+        while True:
+            sweep(study, lost)
+            n = counts(study)
+            done = n["COMPLETE"] + n["PRUNED"]
+            if done >= budget:
+                break
+            if deadline is not None and time.time() >= deadline:
+                log.info(
+                    "worker %d: study timeout reached with %d/%d trials",
+                    worker_index,
+                    done,
+                    budget,
+                )
+                break
+            if done + n["RUNNING"] >= budget:
+                time.sleep(cfg.poll_s)  # the last trials run elsewhere; replace them if they die
+                continue
+            try:
+                study.optimize(
+                    objective, n_trials=1, catch=(Exception,), callbacks=[runs.finish, progress]
+                )
+            except ValueError as exc:
+                if not str(exc).startswith("Cannot tell a"):
+                    raise
+                # another worker failed this trial while it ran (a heartbeat came too late): its
+                # result is dropped, the other worker queued its parameters again
+                log.warning(
+                    "trial %s was failed by another worker: %s", objective.last_number, exc
+                )
+            ran += 1
+            state = next(
+                (
+                    t.state.name
+                    for t in study.get_trials(deepcopy=False)
+                    if t.number == objective.last_number
+                ),
+                "FAIL",
             )
-            break
-        if done + n["RUNNING"] >= budget:
-            time.sleep(cfg.poll_s)  # the last trials run elsewhere; replace them if they die
-            continue
-        try:
-            study.optimize(objective, n_trials=1, catch=(Exception,), callbacks=[runs.finish])
-        except ValueError as exc:
-            if not str(exc).startswith("Cannot tell a"):
-                raise
-            # another worker failed this trial while it ran (a heartbeat came too late): its
-            # result is dropped, the other worker queued its parameters again
-            log.warning("trial %s was failed by another worker: %s", objective.last_number, exc)
-        ran += 1
-        state = next(
-            (
-                t.state.name
-                for t in study.get_trials(deepcopy=False)
-                if t.number == objective.last_number
-            ),
-            "FAIL",
-        )
-        failures = failures + 1 if state == "FAIL" else 0
-        if failures >= case.config.max_consecutive_failures:
-            raise TuneError(
-                f"{study_name}: {failures} trials in a row failed (see the warnings above); "
-                "the study stops"
-            )
+            failures = failures + 1 if state == "FAIL" else 0
+            if failures >= case.config.max_consecutive_failures:
+                raise TuneError(
+                    f"{study_name}: {failures} trials in a row failed (see the warnings above); "
+                    "the study stops"
+                )
     log.info("worker %d done: ran %d trials; study %s", worker_index, ran, dict(counts(study)))
     return dict(counts(study))
 
@@ -401,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.parent_pid:
         _exit_with_parent(args.parent_pid)
     try:
-        params: Mapping[str, Any] = load_params(args.params_file, apply_profile=False)
+        params: Mapping[str, Any] = load_params(args.params_file)
         case = load_case_study(args.case_study, params)
         run_worker(
             case,
