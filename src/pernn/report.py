@@ -2,7 +2,8 @@
 
 A :class:`Table` holds rows of cells; it renders to Markdown (for ``reports/*.md``), CSV (raw
 numbers: one column per statistic) and LaTeX (booktabs). :func:`configuration_frame` lists
-which configuration (tuned or default) each model was trained at.
+which configuration (tuned or default) each model was trained at. :func:`save_figure` and
+:func:`write_markdown` are how every report writes its figures and its Markdown.
 """
 
 from __future__ import annotations
@@ -11,11 +12,14 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
 from pernn import io
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def fmt(value: float | None, digits: int = 3) -> str:
@@ -240,3 +244,23 @@ def configuration_table(frame: pd.DataFrame) -> str:
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Lay ``fig`` out tightly, write it as a PNG (110 dpi, atomically) and close it."""
+    import matplotlib.pyplot as plt  # the caller made the figure, so pyplot is loaded already
+
+    fig.tight_layout()
+    with io.atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def write_markdown(parts: Sequence[str], figures: Mapping[str, Path], out_md: Path) -> str:
+    """Write a report: ``parts`` (each a paragraph, joined by newlines), then a ``## Figures``
+    section linking each figure relative to the report's folder. Returns the text."""
+    links = [f"![{k}]({p.relative_to(out_md.parent)})\n" for k, p in figures.items()]
+    text = "\n".join([*parts, "\n## Figures\n", *links])
+    io.write_text(text, out_md)
+    return text

@@ -15,6 +15,7 @@ from typing import Any
 import pandas as pd
 
 from pernn import io, schema
+from pernn.checks import write_outcome
 from pernn.flux import clean as clean_mod
 from pernn.flux import features as features_mod
 from pernn.flux import split as split_mod
@@ -143,10 +144,7 @@ def validate(
     report = validate_mod.validate_table(
         df, site_id, site.meta.utc_offset_hours, site.step_minutes, cfg, source
     )
-    io.write_json(report.to_dict(), report_json)
-    io.write_text(validate_mod.report_markdown(report), report_md)
-    validate_mod.raise_on_critical(report, report_md)
-    return report.to_dict()
+    return write_outcome(report, validate_mod.report_markdown(report), report_json, report_md)
 
 
 def clean(site: SiteConfig, cfg: CleanConfig, inp: Path, out: Path, report: Path) -> pd.DataFrame:

@@ -21,7 +21,16 @@ import pandas as pd
 
 from pernn import io
 from pernn.nee import paper
-from pernn.report import Column, Table, config_label, configuration_table, fmt, fmt_mean_sd
+from pernn.report import (
+    Column,
+    Table,
+    config_label,
+    configuration_table,
+    fmt,
+    fmt_mean_sd,
+    save_figure,
+    write_markdown,
+)
 from pernn.report import configuration_frame as report_configuration_frame
 
 log = logging.getLogger(__name__)
@@ -468,10 +477,7 @@ def _trace_figure(
     ax.set_ylabel("NEE (µmol m-2 s-1)")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), markerscale=3)
     fig.autofmt_xdate()
-    fig.tight_layout()
-    with io.atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path)
     assert trace is not None
     return trace
 
@@ -528,12 +534,7 @@ def _learning_curves(inp: Inputs, models_root: Path, seed: int, out_dir: Path) -
     ax.set_ylabel("validation MAE of NEE_t+1")
     ax.set_yscale("log")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out_dir / "learning_curves.png"
-    with io.atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return save_figure(fig, out_dir / "learning_curves.png")
 
 
 def _physics_figure(
@@ -559,12 +560,7 @@ def _physics_figure(
     ax.set_title("Physics model vs observations (points inside the artificial gaps)")
     ax.legend(fontsize=8)
     fig.autofmt_xdate()
-    fig.tight_layout()
-    path = out_dir / "physics_vs_observed.png"
-    with io.atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return save_figure(fig, out_dir / "physics_vs_observed.png")
 
 
 def gap_mae_sections(inp: Inputs, cfg: ReportNeeConfig, tables_dir: Path) -> list[str]:
@@ -610,7 +606,6 @@ def write_report(
     configs = configuration_frame(inp, cfg)
     io.write_csv(configs, tables_dir / "configurations.csv", index=False)
     n_tuned = sum(inp.config_label(m) == "tuned" for m in inp.summaries)
-    rel = {k: p.relative_to(out_md.parent) for k, p in figs.items()}
     n = len(inp.seeds)
     parts = [
         "# Night-time NEE: physics-encoded networks vs ablations and baselines\n",
@@ -678,13 +673,8 @@ def write_report(
         parameter_table(inp, cfg),
         "\n## Findings (computed from the tables above)\n",
         "\n".join(f"- {f}" for f in findings(inp, cfg)) + "\n",
-        "\n## Figures\n",
     ]
-    for k, p in rel.items():
-        parts.append(f"![{k}]({p})\n")
-    text = "\n".join(parts)
-    io.write_text(text, out_md)
-    return text
+    return write_markdown(parts, figs, out_md)
 
 
 def summary_metrics(inp: Inputs) -> dict[str, float]:

@@ -21,7 +21,16 @@ import numpy as np
 import pandas as pd
 
 from pernn import io
-from pernn.report import Column, Table, config_label, configuration_frame, configuration_table, fmt
+from pernn.report import (
+    Column,
+    Table,
+    config_label,
+    configuration_frame,
+    configuration_table,
+    fmt,
+    save_figure,
+    write_markdown,
+)
 from pernn.steering import metrics as dm
 from pernn.steering import paper
 from pernn.steering.config import ReportSteeringConfig
@@ -384,14 +393,6 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
 
 
 # --- figures ---------------------------------------------------------------------------------
-def _save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    with io.atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
-
-
 def _scatter(
     inp: Inputs,
     cfg: ReportSteeringConfig,
@@ -426,7 +427,7 @@ def _scatter(
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _intermediates(
@@ -473,7 +474,7 @@ def _intermediates(
         axes[1, j].set_xlabel("look-ahead l (m)")
         axes[0, j].legend(fontsize=7)
     fig.suptitle("Intermediate variables on held-out test rows by the paper's scenario category")
-    path = _save(fig, out_dir / "intermediate_variables.png")
+    path = save_figure(fig, out_dir / "intermediate_variables.png")
     summary = (
         df.groupby(["model", "category"])
         .agg(
@@ -571,7 +572,7 @@ def figures(
     ax.set_xlabel("steering jerk (rad/s³)")
     ax.set_ylabel("distance before leaving the track (m)")
     ax.legend(fontsize=7)
-    paths["distance_vs_jerk"] = _save(fig, out_dir / "distance_vs_jerk.png")
+    paths["distance_vs_jerk"] = save_figure(fig, out_dir / "distance_vs_jerk.png")
     inter, summary = _intermediates(results_root, cfg.intermediate_models, cfg, out_dir)
     if inter is not None:
         paths["intermediate_variables"] = inter
@@ -611,7 +612,7 @@ def _trace_figure(
         "leaving the track"
     )
     ax.legend(fontsize=7, ncol=4)
-    return _save(fig, out_dir / "steering_traces.png")
+    return save_figure(fig, out_dir / "steering_traces.png")
 
 
 def _learning_curves(
@@ -628,7 +629,7 @@ def _learning_curves(
     ax.set_ylabel("validation MAE of the steering command")
     ax.set_yscale("log")
     ax.legend(fontsize=7)
-    return _save(fig, out_dir / "learning_curves.png")
+    return save_figure(fig, out_dir / "learning_curves.png")
 
 
 # --- the report ------------------------------------------------------------------------------
@@ -675,7 +676,6 @@ def write_report(
     )
     io.write_csv(configs, tables_dir / "configurations.csv", index=False)
     n_tuned = sum(inp.config_label(m) == "tuned" for m in inp.models)
-    rel = {k: p.relative_to(out_md.parent) for k, p in figs.items()}
     seeds = sorted({int(s) for m in inp.models for s in inp.per_seed[m]})
     split = inp.split
     car = inp.car
@@ -729,13 +729,8 @@ def write_report(
         per_track_markdown(traffic_tracks, cfg, 1e-3),
         "\n## Live evaluation throughput (ticks/s, whole stage incl. simulator start-up)\n",
         ", ".join(f"{name(m, cfg)} {v:.0f}" for m, v in speed.items()) + "\n",
-        "\n## Figures\n",
     ]
-    for k, p in rel.items():
-        parts.append(f"![{k}]({p})\n")
-    text = "\n".join(parts)
-    io.write_text(text, out_md)
-    return text
+    return write_markdown(parts, figs, out_md)
 
 
 def summary_metrics(inp: Inputs) -> dict[str, float]:

@@ -1,7 +1,7 @@
 """validate_torcs: Great Expectations (1.x, ephemeral, in memory) on the canonical tick table.
 
-The expectation runner and the check records are the flux validation's
-(:func:`pernn.flux.validate.run_specs`); this module only says what to expect of driving logs.
+The expectation runner, the check records and the report are the core's (:mod:`pernn.checks`);
+this module only says what to expect of driving logs.
 Every check is *critical* (a failure stops the pipeline with a :class:`~pernn.errors.DataError`
 naming the check, column, number of rows and examples) or a *warning* (reported only):
 
@@ -39,8 +39,9 @@ from typing import Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from pernn.flux.validate import Check, ChecksReport, Severity, Spec, run_specs
-from pernn.flux.validate import raise_on_critical as raise_on_critical  # the shared one
+from pernn.checks import Check, ChecksReport, Severity, Spec, log_warnings, range_specs, run_specs
+from pernn.checks import raise_on_critical as raise_on_critical  # for stages.run_validate
+from pernn.checks import report_markdown as checks_markdown
 from pernn.steering import columns as sc
 from pernn.steering.config import ValidateConfig
 
@@ -171,32 +172,9 @@ def build_specs(df: pd.DataFrame, cfg: ValidateConfig) -> list[Spec]:
             gxe.ExpectColumnValuesToBeInSet(column=OFF, value_set=[0, len(sc.TRACK_FINDERS)]),
             "all finders at -1 together (off track) or none",
         )
-    bad = cfg.range_critical_fraction
     for col, (lo, hi, severity) in _ranges(cfg).items():
-        if col not in df.columns or not pd.api.types.is_float_dtype(df[col]):
-            continue
-        if severity == "critical":
-            add(
-                f"range.{col}",
-                "critical",
-                gxe.ExpectColumnValuesToBeBetween(column=col, min_value=lo, max_value=hi),
-                f"within {lo:g}..{hi:g}",
-            )
-        else:
-            add(
-                f"range.{col}.critical",
-                "critical",
-                gxe.ExpectColumnValuesToBeBetween(
-                    column=col, min_value=lo, max_value=hi, mostly=1.0 - bad
-                ),
-                f"at most {bad:.1%} outside {lo:g}..{hi:g} (else a unit error)",
-            )
-            add(
-                f"range.{col}",
-                "warning",
-                gxe.ExpectColumnValuesToBeBetween(column=col, min_value=lo, max_value=hi),
-                f"within {lo:g}..{hi:g}",
-            )
+        if col in df.columns and pd.api.types.is_float_dtype(df[col]):
+            specs += range_specs(col, lo, hi, cfg.range_critical_fraction, outside=severity)
     return specs
 
 
@@ -227,8 +205,7 @@ def validate_table(
         for c in run_specs(frame, build_specs(frame, cfg), cfg.n_examples)
     ]
     report = TorcsValidationReport(source, len(df), checks, column_stats(df))
-    for c in report.warnings:
-        log.warning("%s: %s: %s (%s rows)", source, c.id, c.description, c.unexpected_count)
+    log_warnings(report, log)
     return report
 
 
@@ -253,31 +230,18 @@ def _name_finders(check: Check, df: pd.DataFrame, n: int) -> Check:
 
 
 def report_markdown(report: TorcsValidationReport) -> str:
-    verdict = "PASSED" if report.success else "FAILED"
-    lines = [
-        f"# Validation of the TORCS driving logs: {verdict}",
-        "",
-        f"- source: `{report.source}`",
-        f"- rows: {report.n_rows}, episodes: {report.stats.get('episodes', '–')}, "
-        f"tracks: {report.stats.get('tracks', '–')}",
-        f"- checks: {len(report.checks)}, critical failures: {len(report.critical_failures)}, "
-        f"warnings: {len(report.warnings)}",
+    """A readable summary: verdict, failed checks with examples, then column ranges."""
+    rows = [
+        [col, f"{s['min']:.4g}", f"{s['max']:.4g}", f"{s['mean']:.4g}"]
+        for col, s in report.stats.items()
+        if isinstance(s, dict) and "min" in s
     ]
-    for title, items in (
-        ("Critical failures", report.critical_failures),
-        ("Warnings", report.warnings),
-    ):
-        lines += ["", f"## {title}", ""]
-        if not items:
-            lines.append("none")
-        for c in items:
-            n = "" if c.unexpected_count is None else f", {c.unexpected_count} rows"
-            pct = "" if c.unexpected_percent is None else f" ({c.unexpected_percent:.3f} %)"
-            ex = f"; e.g. {', '.join(c.examples[:5])}" if c.examples else ""
-            obs = f"; observed {c.observed}" if c.observed and not c.examples else ""
-            lines.append(f"- `{c.id}`: expected {c.description}{n}{pct}{ex}{obs}")
-    lines += ["", "## Columns", "", "| column | min | max | mean |", "| --- | --- | --- | --- |"]
-    for col, s in report.stats.items():
-        if isinstance(s, dict) and "min" in s:
-            lines.append(f"| {col} | {s['min']:.4g} | {s['max']:.4g} | {s['mean']:.4g} |")
-    return "\n".join(lines) + "\n"
+    counts = {k: report.stats.get(k, "–") for k in ("episodes", "tracks")}
+    return checks_markdown(
+        report,
+        "the TORCS driving logs",
+        ["column", "min", "max", "mean"],
+        rows,
+        counts=counts,
+        pct_digits=3,
+    )

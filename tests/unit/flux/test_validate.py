@@ -9,10 +9,11 @@ import pytest
 from flux_helpers import FR_META, FR_SLICE, US_SLICE, raw_us_slice, site, table
 
 from pernn import io, schema
+from pernn.checks import raise_on_critical
 from pernn.errors import DataError
 from pernn.flux.config import IngestConfig, ValidateConfig
 from pernn.flux.readers import read_flux_file
-from pernn.flux.validate import raise_on_critical, report_markdown, validate_table
+from pernn.flux.validate import report_markdown, validate_table
 
 CFG = ValidateConfig()
 
@@ -47,16 +48,22 @@ def test_real_fr_slice_passes():
 
 
 def test_report_is_json_and_markdown(tmp_path):
+    """The flux parts of the shared report (tests/unit/test_checks.py): the site leads the JSON,
+    examples are led by their timestamp, the period line, coverage and 2-decimal shares."""
     df = table(n=200)
     df.loc[3, schema.TA] = 300.0  # one Kelvin value in 200 (< 1 %): a warning, not critical
     rep = run(df)
     assert rep.success
     io.write_json(rep.to_dict(), tmp_path / "v.json")
     data = json.loads((tmp_path / "v.json").read_text())
-    assert data["success"] is True and data["n_warnings"] == 1
+    assert list(data)[:2] == ["site_id", "source"] and data["site_id"] == "US-Tw3"
     assert data["checks"]["range.ta_degc"]["unexpected_count"] == 1
     md = report_markdown(rep)
-    assert "PASSED" in md and "`range.ta_degc`" in md and "2016-06-01 01:30: 300" in md
+    assert md.startswith("# Validation of US-Tw3: PASSED\n")
+    line = "- `range.ta_degc`: expected within -50..60 °C, 1 rows (0.50 %); e.g. 2016-06-01 01:30:"
+    assert line + " 300\n" in md
+    assert "\n- period: 2016-06-01T00:00:00-08:00 .. " in md
+    assert "| column | coverage | min | max |\n" in md
 
 
 # --- each kind of bad input ---------------------------------------------------------------

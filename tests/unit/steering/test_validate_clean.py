@@ -11,12 +11,13 @@ import pandas as pd
 import pytest
 
 from pernn import io
+from pernn.checks import raise_on_critical
 from pernn.config import PROJECT_ROOT
 from pernn.errors import DataError
 from pernn.steering import columns as sc
 from pernn.steering.clean import clean
 from pernn.steering.config import CleanConfig, ValidateConfig
-from pernn.steering.validate import raise_on_critical, report_markdown, validate_table
+from pernn.steering.validate import report_markdown, validate_table
 
 CFG = ValidateConfig()
 
@@ -29,7 +30,10 @@ def test_real_slices_pass(table):
     rep = validate_table(table, CFG, "fixtures")
     assert rep.success, [(c.id, c.examples) for c in rep.critical_failures]
     assert rep.stats["episodes"] == 3 and rep.stats["rows_by_scenario"] == {"D1": 240, "D2": 120}
-    assert "PASSED" in report_markdown(rep)
+    md = report_markdown(rep)  # the steering parts of the shared report (test_checks.py)
+    assert md.startswith("# Validation of the TORCS driving logs: PASSED\n")
+    assert "\n- rows: 360, episodes: 3, tracks: 2\n" in md
+    assert "\n| column | min | max | mean |\n" in md
     raise_on_critical(rep)
 
 
@@ -56,6 +60,9 @@ def test_each_bad_value_is_a_critical_failure_naming_column_and_rows(table):
     assert fails["track.finders"].examples[0] == "D1/dirt-1/001 tick 10: track_5 = -0.5"
     assert fails["range.steer"].examples[:2] == ["1.5", "1.5"]
     assert len(rep.critical_failures) == len(BAD)
+    assert "- `range.steer`: expected within -1..1, 2 rows (0.556 %); e.g. 1.5, 1.5\n" in (
+        report_markdown(rep)
+    )  # shares with 3 decimals
     msg = (
         r"bad.parquet: column trackPos: validate_torcs: missing.trackPos failed \(2 rows, e.g. "
         r"nan, nan\); expected no missing value; 6 more critical check\(s\) failed"
