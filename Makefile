@@ -15,10 +15,11 @@ export DO_NOT_TRACK := 1
 export GX_ANALYTICS_ENABLED := false
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: help setup system python torcs repro test lint format bench ui clean-venv
+.PHONY: help setup system python torcs repro repro-paper test lint format bench ui clean-venv
 
 help:
 	@echo "make repro   set up (apt, venv, TORCS robot) and run the default pipeline (dvc repro)"
+	@echo "make repro-paper  the paper's full protocol as a DVC experiment (profiles/paper.yaml)"
 	@echo "make test    set up, then ruff + mypy + pytest (the command CI runs)"
 	@echo "make lint    ruff check, ruff format --check, mypy"
 	@echo "make bench   run the benchmark scripts (prints tables)"
@@ -43,6 +44,9 @@ $(VENV)/.installed: pyproject.toml requirements.lock
 
 repro: setup
 	$(BIN)/dvc repro
+
+repro-paper: setup   # the paper's protocol as a DVC experiment (profiles/paper.yaml)
+	$(BIN)/dvc exp run $$($(BIN)/pernn config profile paper)
 
 test: setup lint
 	$(BIN)/pytest

@@ -287,6 +287,23 @@ stages:
       - metrics/steering/data/split.json:
           cache: false
 
+
+  configure_steering:             # each model's resolved configuration (what its stages run with)
+    cmd: ${python} pipelines/configure.py steering params/resolved/steering
+    deps:
+      - pipelines/configure.py
+      - src/pernn/steering/config.py
+      - src/pernn/train/runs.py
+    params:
+      - steering_models
+      - steering_physics
+      - split_steering.features
+      - torcs.car
+      - train_steering
+    outs:
+      - params/resolved/steering:
+          cache: false            # small, readable, versioned in git
+
   tune_steering:                  # one Optuna study per model (docs/tuning.md); budget 0 = no-op
     foreach: ${train_steering.models}
     do:
@@ -307,27 +324,10 @@ stages:
         - data/processed/steering/train.parquet   # train and validation tracks; never test
         - data/processed/steering/val.parquet
         - metrics/steering/data/split.json
+        - params/resolved/steering/${item}.yaml   # the model's entry, phases, train keys, seeds
       params:                     # not `tune:` (storage, workers): how, not what
         - steering_data
-        - steering_models
-        - steering_physics
-        - split_steering.features
-        - torcs.car
-        - profile
-        - profiles
         - tune_steering
-        - train_steering.phase2_data
-        - train_steering.stride
-        - train_steering.max_epochs
-        - train_steering.batch_size
-        - train_steering.lr
-        - train_steering.weight_decay
-        - train_steering.loss_scale
-        - train_steering.scheduler
-        - train_steering.grad_clip
-        - train_steering.threads
-        - train_steering.zero_init_residual
-        - train_steering.schedules
       outs:
         - params/tuned_steering/${item}.yaml:
             cache: false          # small, readable, versioned in git
@@ -343,6 +343,7 @@ stages:
         --split metrics/steering/data/split.json --out models/steering/${item}
         --metrics metrics/steering/train/${item}.json --curves metrics/steering/curves/${item}
         --tuned params/tuned_steering/${item}.yaml
+        --config params/resolved/steering/${item}.yaml
       deps:
         - pipelines/train_steering.py
         - src/pernn/steering/stages.py
@@ -353,31 +354,13 @@ stages:
         - src/pernn/steering/car.py
         - src/pernn/nn
         - src/pernn/train
-        - src/pernn/tune/overrides.py
+        - src/pernn/overrides.py
         - data/processed/steering/train.parquet
         - data/processed/steering/val.parquet
         - metrics/steering/data/split.json
         - params/tuned_steering/${item}.yaml
+        - params/resolved/steering/${item}.yaml   # the model's entry, phases, train keys, seeds
       params:
-        - steering_models
-        - steering_physics
-        - split_steering.features
-        - torcs.car
-        - profile
-        - profiles
-        - train_steering.seeds
-        - train_steering.phase2_data
-        - train_steering.stride
-        - train_steering.max_epochs
-        - train_steering.batch_size
-        - train_steering.lr
-        - train_steering.weight_decay
-        - train_steering.loss_scale
-        - train_steering.scheduler
-        - train_steering.grad_clip
-        - train_steering.threads
-        - train_steering.zero_init_residual
-        - train_steering.schedules
         - train_steering.use_tuned
       outs:
         - models/steering/${item}
@@ -499,6 +482,23 @@ stages:
     outs:
       - data/processed/nee/gaps.parquet
 
+
+  configure_nee:                  # each model's resolved configuration (what its stages run with)
+    cmd: ${python} pipelines/configure.py nee params/resolved/nee
+    deps:
+      - pipelines/configure.py
+      - src/pernn/nee/config.py
+      - src/pernn/train/runs.py
+    params:
+      - nee_data.features
+      - nee_data.feature_sets
+      - nee_models
+      - physics
+      - train_nee
+    outs:
+      - params/resolved/nee:
+          cache: false            # small, readable, versioned in git
+
   tune_nee:                       # one Optuna study per model (docs/tuning.md); budget 0 = no-op
     foreach: ${train_nee.models}
     do:
@@ -517,21 +517,9 @@ stages:
         - src/pernn/baselines/trees.py
         - data/processed/flux/${nee_data.site}/train.parquet
         - data/processed/flux/${nee_data.site}/val.parquet
+        - params/resolved/nee/${item}.yaml   # the model's entry, phases, train keys, seeds
       params:                     # not `tune:` (storage, workers): how, not what
-        - nee_data
-        - nee_models
-        - physics
-        - profile
-        - profiles
         - tune_nee
-        - train_nee.batch_size
-        - train_nee.lr
-        - train_nee.weight_decay
-        - train_nee.loss_scale
-        - train_nee.scheduler
-        - train_nee.grad_clip
-        - train_nee.threads
-        - train_nee.schedules
       outs:
         - params/tuned_nee/${item}.yaml:
             cache: false          # small, readable, versioned in git
@@ -545,6 +533,7 @@ stages:
       cmd: >-
         ${python} pipelines/train_nee.py --model ${item} --out models/nee/${item}
         --metrics metrics/nee/train/${item}.json --tuned params/tuned_nee/${item}.yaml
+        --config params/resolved/nee/${item}.yaml
       deps:
         - pipelines/train_nee.py
         - src/pernn/nee/config.py   # the modules training runs (see tune_nee)
@@ -553,26 +542,13 @@ stages:
         - src/pernn/nee/stages.py
         - src/pernn/nn
         - src/pernn/train
-        - src/pernn/tune/overrides.py
+        - src/pernn/overrides.py
         - src/pernn/baselines/trees.py
         - data/processed/flux/${nee_data.site}/train.parquet
         - data/processed/flux/${nee_data.site}/val.parquet
         - params/tuned_nee/${item}.yaml
+        - params/resolved/nee/${item}.yaml   # the model's entry, phases, train keys, seeds
       params:
-        - nee_data
-        - nee_models
-        - physics
-        - profile
-        - profiles
-        - train_nee.seeds
-        - train_nee.batch_size
-        - train_nee.lr
-        - train_nee.weight_decay
-        - train_nee.loss_scale
-        - train_nee.scheduler
-        - train_nee.grad_clip
-        - train_nee.threads
-        - train_nee.schedules
         - train_nee.use_tuned
       outs:
         - models/nee/${item}
@@ -606,12 +582,9 @@ stages:
         - data/processed/flux/${nee_data.site}/val.parquet
         - data/processed/flux/${nee_data.site}/test.parquet
         - data/processed/nee/gaps.parquet
+        - params/resolved/nee/${item}.yaml   # the model's entry, phases, train keys, seeds
       params:
-        - nee_data
         - evaluate_nee
-        - profile
-        - profiles
-        - train_nee.seeds
       outs:
         - results/nee/${item}
       metrics:

@@ -5,28 +5,12 @@ tracking:
   uri: sqlite:///mlflow.db        # MLflow tracking store at the repository root (gitignored)
   enabled: true
 
-# One switch for seeds and budgets: `quick` (the default for `dvc repro` and CI smoke runs) or
-# `paper` (the full protocol). A profile replaces the dotted keys it lists; everything else keeps
-# the base value written in its section. Try: dvc exp run -S profile=paper
-profile: quick
-profiles:
-  quick:
-    # NEE: the base values (5 seeds, 12 trials per model: they train in seconds); steering:
-    # no tuning, 3 seeds, short training
-    train_steering.seeds: [0, 1, 2]
-    train_steering.stride: 10     # every 10th tick (5 Hz) of the training episodes
-    train_steering.max_epochs: 15
-    evaluate_steering.max_distance_m: 3000
-    evaluate_steering.test_stride: 5
-  paper:
-    train_nee.seeds: [0, 1, 2, 3, 4]
-    tune_nee.n_trials: 50
-    tune_steering.n_trials: 30
-    train_steering.seeds: [0, 1, 2, 3, 4]
-    train_steering.stride: 2
-    train_steering.max_epochs: null
-    evaluate_steering.max_distance_m: 6000
-    evaluate_steering.test_stride: 1
+# Every value below is the one `dvc repro` runs: no key is overridden from elsewhere. They are
+# the quick budgets (NEE: 5 seeds, 12 Optuna trials per model; steering: 3 seeds, short
+# training, no tuning). The paper's full protocol is a set of dotted keys in profiles/paper.yaml,
+# applied as ordinary `-S` values of a DVC experiment (so the experiment's params.yaml says what
+# it ran): `make repro-paper`, or see `pernn config profile paper`. What one stage runs with:
+# `pernn config show <stage>`.
 
 # --- TORCS (real simulator, Debian torcs 1.3.7 + our bridge robot; docs/torcs.md) -------------
 torcs:
@@ -293,7 +277,7 @@ train_nee:
   # they cannot fill, and they are not in the paper's Table 3
   models: [pernn, pernn_noskip, penn, penn_noskip, pinn, fcnn, rf, xgb,
            pernn_met, pernn_noskip_met, pinn_met, fcnn_met, rf_drivers_met, xgb_drivers_met]
-  seeds: [0, 1, 2, 3, 4]          # 5 seeds in both profiles (seconds per seed)
+  seeds: [0, 1, 2, 3, 4]          # 5 seeds, also in the paper profile (seconds per seed)
   batch_size: 256
   lr: 0.001
   weight_decay: 0.0
@@ -594,11 +578,11 @@ steering_data:                    # where the tune_steering trials find split_st
 
 train_steering:
   models: [fcnn_small, fcnn_medium, fcnn_large, pinn, penn, pernn]
-  seeds: [0, 1, 2, 3, 4]          # base value; the active profile sets it (profiles:)
+  seeds: [0, 1, 2]                # 3 seeds (the paper profile: 5)
   phase2_data: d1+d2              # steering-loss rows: d2 (the paper's text) or d1+d2 (the
                                   # authors' code; D1's noisy episodes are the recovery data)
-  stride: 2                       # every 2nd tick (25 Hz) of each episode; the profile sets it
-  max_epochs: null                # caps every phase (the quick profile)
+  stride: 10                      # every 10th tick (5 Hz) of each episode (the paper profile: 2)
+  max_epochs: 15                  # caps every phase (the paper profile: null, early stopping)
   batch_size: 512                 # as the authors
   lr: 0.001
   weight_decay: 0.0
@@ -706,12 +690,12 @@ evaluate_steering:                # live driving in real TORCS on every test tra
   scenarios:
     empty: {opponents: [0, 0]}
     traffic: {opponents: [2, 3], opponent_module: berniw, opponent_indices: [4, 5, 6]}
-  max_distance_m: 6000            # an episode ends here at the latest (the profile sets it) ...
+  max_distance_m: 3000            # an episode ends here at the latest (paper profile: 6000) ...
   max_time_s: 600                 # ... or after this much race time
   traffic_seed: 0                 # every driver meets the same traffic on a track
   workers: 2                      # simulators in parallel (one per core)
   backend: numpy                  # numpy (exported twin) or torch (inference mode) per tick
-  test_stride: 1                  # every k-th held-out test row for the offline MAE
+  test_stride: 5                  # every k-th held-out test row for the offline MAE (paper: 1)
   keep_traces: true               # per-tick steering of every live episode (results/steering)
   controller:                     # ONE speed controller and gear logic for every driver
     min_kmh: 40

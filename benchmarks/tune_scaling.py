@@ -51,7 +51,6 @@ from pernn.tune.study import tune
 
 def bench_params(root: Path, trials: int, epochs: int) -> dict[str, Any]:
     params = copy.deepcopy(load_params())
-    params.pop("profile", None)
     params["nee_data"] = {
         "site": "SYN",
         "processed_dir": str(root),

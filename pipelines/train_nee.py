@@ -20,8 +20,11 @@ def main(
     tuned: Annotated[
         Path | None, typer.Option(help="the tune stage's best configuration (tuned file)")
     ] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="the model's resolved configuration (configure stage)")
+    ] = None,
 ) -> None:
-    run_train(None, model, None, out, metrics, tuned)
+    run_train(None, model, None, out, metrics, tuned, config)
 
 
 if __name__ == "__main__":

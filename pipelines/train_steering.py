@@ -23,8 +23,11 @@ def main(
     tuned: Annotated[
         Path | None, typer.Option(help="the tune stage's best configuration (tuned file)")
     ] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="the model's resolved configuration (configure stage)")
+    ] = None,
 ) -> None:
-    run_train(None, model, None, data, split, out, metrics, curves, tuned)
+    run_train(None, model, None, data, split, out, metrics, curves, tuned, config)
 
 
 if __name__ == "__main__":

@@ -36,53 +36,82 @@ def params_path() -> Path:
     return local if local.exists() else PROJECT_ROOT / "params.yaml"
 
 
-def load_params(path: Path | None = None, apply_profile: bool = True) -> dict[str, Any]:
-    """The whole params file as a dict, with the active profile's overrides applied
-    (see :func:`apply_profile`)."""
+def load_params(path: Path | None = None) -> dict[str, Any]:
+    """The whole params file as a dict: exactly the values the stages run with."""
     path = path or params_path()
+    data = _read_yaml(path, "params file")
+    if "profiles" in data or "profile" in data:
+        raise ConfigError(
+            f"{path}: 'profile'/'profiles' are gone: params.yaml holds the values that run; "
+            "a profile is a file of overrides in profiles/ (see `pernn config profile`)"
+        )
+    return data
+
+
+def _read_yaml(path: Path, what: str) -> dict[str, Any]:
     try:
         with open(path, encoding="utf-8") as fh:
             data = yaml.safe_load(fh)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: params file not found") from None
+        raise ConfigError(f"{path}: {what} not found") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
-    return with_profile(data) if apply_profile else data
+    return data
 
 
-def with_profile(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Apply the active profile: ``profile: quick`` selects ``profiles.quick``, a mapping of
-    dotted keys to values that replace the base values (e.g. ``train_nee.seeds: [0, 1, 2]``).
-    One switch (``dvc exp run -S profile=paper``) changes seeds and budgets everywhere.
+PROFILES_DIR = Path("profiles")
 
-    >>> with_profile({"profile": "q", "profiles": {"q": {"a.b": 2}}, "a": {"b": 1, "c": 3}})["a"]
+
+def profile_path(name: str) -> Path:
+    """``profiles/<name>.yaml`` next to the params file."""
+    return params_path().resolve().parent / PROFILES_DIR / f"{name}.yaml"
+
+
+def load_profile(name: str, params: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A profile's dotted keys and values, each checked to name an existing key of params.yaml
+    (a typo is an error, not a new key)."""
+    path = profile_path(name)
+    if not path.exists():
+        have = sorted(p.stem for p in path.parent.glob("*.yaml"))
+        raise ConfigError(f"{path}: no profile {name!r} (have {have})")
+    overrides = _read_yaml(path, "profile")
+    params = params if params is not None else load_params()
+    for dotted in overrides:
+        parent, _, last = str(dotted).rpartition(".")
+        node = get_section(params, parent) if parent else params
+        if not isinstance(node, Mapping) or last not in node:
+            raise ConfigError(f"{path}: {dotted!r} names no existing key of params.yaml")
+    return overrides
+
+
+def apply_profile(params: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``params`` with a profile's dotted keys replaced (what the experiment will run).
+
+    >>> apply_profile({"a": {"b": 1, "c": 3}}, {"a.b": 2})["a"]
     {'b': 2, 'c': 3}
     """
     out = copy.deepcopy(dict(params))
-    name = out.get("profile")
-    if name is None:
-        return out
-    profiles = out.get("profiles") or {}
-    if name not in profiles:
-        raise ConfigError(
-            f"params.yaml: profile {name!r} is not defined under profiles: "
-            f"(have {sorted(profiles)})"
-        )
-    for dotted, value in (profiles[name] or {}).items():
-        node = out
-        parts = str(dotted).split(".")
-        for part in parts[:-1]:
-            if not isinstance(node.get(part), dict):
-                raise ConfigError(
-                    f"params.yaml: profiles.{name}: {dotted!r} names no existing section"
-                )
-            node = node[part]
-        if parts[-1] not in node:
-            raise ConfigError(f"params.yaml: profiles.{name}: {dotted!r} names no existing key")
-        node[parts[-1]] = copy.deepcopy(value)
+    for dotted, value in overrides.items():
+        parent, _, last = str(dotted).rpartition(".")
+        node = get_section(out, parent) if parent else out
+        node[last] = copy.deepcopy(value)
     return out
+
+
+def profile_args(overrides: Mapping[str, Any]) -> list[str]:
+    """``dvc exp run`` arguments that set a profile's keys: ``-S key=<YAML value>``.
+
+    >>> profile_args({"train.seeds": [0, 1], "train.cap": None})
+    ['-S', 'train.seeds=[0, 1]', '-S', 'train.cap=null']
+    """
+    args: list[str] = []
+    for dotted, value in overrides.items():
+        text = yaml.safe_dump(value, default_flow_style=True, width=10**6).strip()
+        text = text.removesuffix("\n...").strip()
+        args += ["-S", f"{dotted}={text}"]
+    return args
 
 
 def get_section(params: Mapping[str, Any], name: str) -> Any:

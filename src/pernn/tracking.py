@@ -55,7 +55,7 @@ def resolve_uri(uri: str) -> str:
 
 # Files the pipeline itself writes and git tracks (DVC outputs with ``cache: false``, the lock,
 # DVC's .gitignore entries): a run changes them, so they do not make the code ``-dirty``.
-PIPELINE_OUTPUTS = ("dvc.lock", "metrics/", "reports/", "params/tuned_")
+PIPELINE_OUTPUTS = ("dvc.lock", "metrics/", "reports/", "params/tuned_", "params/resolved/")
 
 
 def _is_pipeline_output(path: str) -> bool:
@@ -184,6 +184,27 @@ class Run:
 
         mlflow.log_artifact(str(path), artifact_path=artifact_path, run_id=self.run_id)
 
+    def log_dataset(
+        self, name: str, source: str | Path, digest: str, context: str = "training"
+    ) -> None:
+        """Record the run's input data as an MLflow dataset (the runs table's Dataset column):
+        ``source`` the data's path, ``digest`` its DVC data version."""
+        if not self.active:
+            return
+        import mlflow
+        from mlflow.data.dataset_source_registry import resolve_dataset_source
+        from mlflow.data.meta_dataset import MetaDataset
+        from mlflow.entities import DatasetInput, InputTag
+
+        with warnings.catch_warnings():  # MLflow registers its local source twice
+            warnings.filterwarnings("ignore", message=".*interpreted in multiple ways.*")
+            src = resolve_dataset_source(str(Path(source).resolve()))
+        dataset = MetaDataset(source=src, name=name, digest=digest)  # type: ignore[abstract]
+        entity = DatasetInput(
+            dataset._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", context)]
+        )
+        mlflow.MlflowClient().log_inputs(str(self.run_id), datasets=[entity])
+
     def log_dict(self, obj: Any, name: str) -> None:
         if not self.active:
             return
@@ -222,8 +243,15 @@ class Tracker:
         """The MLflow experiment's id (None when tracking is off)."""
         return self._experiment_id
 
-    def parent(self, name: str, group: str, tags: Mapping[str, Any]) -> Run:
-        """The parent run tagged ``group`` (created on first use, reused by later seeds)."""
+    def parent(
+        self,
+        name: str,
+        group: str,
+        tags: Mapping[str, Any],
+        params: Mapping[str, Any] | None = None,
+    ) -> Run:
+        """The parent run tagged ``group`` (created on first use with ``params``, the model's
+        configuration; reused by later seeds and reruns of the same configuration)."""
         if not self.enabled:
             return Run(None)
         import mlflow
@@ -242,8 +270,11 @@ class Tracker:
             run_name=name,
             tags={PARENT_TAG: "parent", GROUP_TAG: group, **{k: str(v) for k, v in tags.items()}},
         )
+        parent = Run(run.info.run_id)
+        if params:
+            parent.log_params(params)
         client.set_terminated(run.info.run_id, "FINISHED")
-        return Run(run.info.run_id)
+        return parent
 
     @contextlib.contextmanager
     def run(self, name: str, tags: Mapping[str, Any], parent: Run | None = None) -> Iterator[Run]:

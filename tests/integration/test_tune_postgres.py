@@ -71,7 +71,6 @@ def small_nee_params(processed_root: Path, n_trials: int) -> dict:
     space["warm_start_epochs"].update(low=1, high=3)
     space["encoder"]["width"] = [8, 32]
     params["tune_nee"].update(n_trials=n_trials)
-    params.pop("profile")  # the quick profile would set tune_nee.n_trials back to 0
     params["tune_nee"]["pruner"].update(n_startup_trials=1, n_warmup_steps=0)
     return params
 

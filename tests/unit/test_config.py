@@ -86,17 +86,32 @@ def test_expand_variants_resolves_chains_and_rejects_bad_keys():
         expand_variants({"a": {"base": "c"}})
 
 
-def test_profile_overrides_dotted_keys_and_rejects_unknown(tmp_path):
-    from pernn.config import load_params, with_profile
+def test_a_profile_is_a_file_of_checked_overrides_and_params_say_what_runs(tmp_path, monkeypatch):
+    from pernn.config import apply_profile, load_params, load_profile, profile_args
 
     p = tmp_path / "params.yaml"
-    p.write_text(
-        "profile: quick\nprofiles:\n  quick: {train.seeds: [0]}\n  paper: {train.seeds: [0, 1]}\n"
-        "train: {seeds: [9], lr: 0.1}\n"
-    )
-    assert load_params(p)["train"] == {"seeds": [0], "lr": 0.1}
-    assert load_params(p, apply_profile=False)["train"]["seeds"] == [9]
-    with pytest.raises(ConfigError, match="profile 'fast' is not defined"):
-        with_profile({"profile": "fast", "profiles": {"quick": {}}})
-    with pytest.raises(ConfigError, match="names no existing key"):
-        with_profile({"profile": "q", "profiles": {"q": {"train.sedes": [1]}}, "train": {}})
+    p.write_text("train: {seeds: [9], lr: 0.1, cap: 3}\n")
+    monkeypatch.setenv("PERNN_PARAMS", str(p))
+    (tmp_path / "profiles").mkdir()
+    (tmp_path / "profiles" / "paper.yaml").write_text("train.seeds: [0, 1]\ntrain.cap: null\n")
+    params = load_params(p)
+    assert params["train"] == {"seeds": [9], "lr": 0.1, "cap": 3}  # nothing overlaid
+    overrides = load_profile("paper", params)
+    assert apply_profile(params, overrides)["train"] == {"seeds": [0, 1], "lr": 0.1, "cap": None}
+    assert profile_args(overrides) == ["-S", "train.seeds=[0, 1]", "-S", "train.cap=null"]
+    with pytest.raises(ConfigError, match="no profile 'fast'"):
+        load_profile("fast", params)
+    (tmp_path / "profiles" / "typo.yaml").write_text("train.sedes: [1]\n")
+    with pytest.raises(ConfigError, match="'train.sedes' names no existing key"):
+        load_profile("typo", params)
+    p.write_text("profile: quick\nprofiles: {quick: {}}\ntrain: {}\n")  # the old overlay
+    with pytest.raises(ConfigError, match="'profile'/'profiles' are gone"):
+        load_params(p)
+
+
+def test_the_repository_profiles_name_existing_keys():
+    from pernn.config import PROJECT_ROOT, load_params, load_profile
+
+    params = load_params(PROJECT_ROOT / "params.yaml")
+    for path in sorted((PROJECT_ROOT / "profiles").glob("*.yaml")):
+        assert load_profile(path.stem, params)

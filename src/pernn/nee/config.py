@@ -6,12 +6,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from pernn.config import expand_variants, from_dict, get_section, load_params
 from pernn.errors import ConfigError
 from pernn.nn.registry import NeuralModelConfig
-from pernn.train.loop import PhaseConfig, SchedulerConfig, TrainConfig
+from pernn.train import runs
+from pernn.train.loop import TrainConfig
+from pernn.train.runs import TrainSettings
 
 
 @dataclass(frozen=True)
@@ -56,36 +58,15 @@ ModelEntry = NeuralEntry | TreeEntry
 
 
 @dataclass(frozen=True)
-class TrainNeeConfig:
-    models: tuple[str, ...]  # trained and evaluated by `dvc repro` (the stage matrix)
-    seeds: tuple[int, ...]
-    schedules: dict[str, tuple[PhaseConfig, ...]]
-    batch_size: int = 256
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    loss_scale: Literal["standard", "raw"] = "standard"
-    grad_clip: float | None = None
-    scheduler: SchedulerConfig | None = None
-    threads: int = 1
-    log_model: bool = True  # log each seed's model to MLflow (signature + input example)
-    use_tuned: bool = True  # apply the tune stage's best configuration (when it found one)
+class TrainNeeConfig(TrainSettings):
+    """Section ``train_nee``: the shared training keys (:class:`TrainSettings`) plus NEE's."""
 
-    def train_config(self, schedule: str) -> TrainConfig:
-        if schedule not in self.schedules:
-            raise ConfigError(
-                f"params.yaml: train_nee.schedules has no {schedule!r}; "
-                f"have {sorted(self.schedules)}"
-            )
-        return TrainConfig(
-            phases=self.schedules[schedule],
-            batch_size=self.batch_size,
-            lr=self.lr,
-            weight_decay=self.weight_decay,
-            loss_scale=self.loss_scale,
-            grad_clip=self.grad_clip,
-            scheduler=self.scheduler,
-            threads=self.threads,
-        )
+    NOT_TUNABLE: ClassVar[tuple[str, ...]] = (*TrainSettings.NOT_TUNABLE, "log_model")
+
+    log_model: bool = True  # log each seed's model to MLflow (signature + input example)
+
+    def train_config(self, schedule: str, section: str = "train_nee") -> TrainConfig:
+        return super().train_config(schedule, section)
 
 
 @dataclass(frozen=True)
@@ -123,68 +104,52 @@ def load_models(params: Mapping[str, Any] | None = None) -> dict[str, ModelEntry
     """All entries of ``nee_models`` with variants (``base:`` + ``set:``) resolved."""
     params = params or load_params()
     raw = expand_variants(get_section(params, "nee_models"), where="nee_models")
-    out: dict[str, ModelEntry] = {}
-    for name, entry in raw.items():
-        kind = entry.get("kind") if isinstance(entry, Mapping) else None
-        if kind == "neural":
-            out[name] = from_dict(NeuralEntry, entry, where=f"nee_models.{name}")
-        elif kind in ("random_forest", "xgboost"):
-            out[name] = from_dict(TreeEntry, entry, where=f"nee_models.{name}")
-        else:
-            raise ConfigError(
-                f"params.yaml: nee_models.{name}: kind must be neural, random_forest or xgboost,"
-                f" got {kind!r}"
-            )
-    return out
+    return {name: build_entry(entry, f"nee_models.{name}") for name, entry in raw.items()}
 
 
-# Keys of train_nee that are not one model's training configuration (never tuned).
-_NOT_TUNABLE = ("models", "seeds", "schedules", "use_tuned", "log_model")
+def build_entry(raw: Mapping[str, Any], where: str) -> ModelEntry:
+    """One typed entry of ``nee_models`` (a network or a tree, by ``kind``)."""
+    kind = raw.get("kind") if isinstance(raw, Mapping) else None
+    if kind == "neural":
+        return from_dict(NeuralEntry, raw, where=where)
+    if kind in ("random_forest", "xgboost"):
+        return from_dict(TreeEntry, raw, where=where)
+    raise ConfigError(
+        f"params.yaml: {where}: kind must be neural, random_forest or xgboost, got {kind!r}"
+    )
 
 
 def config_tree(params: Mapping[str, Any], model: str) -> dict[str, Any]:
-    """What tuning may change for ``model``, as plain data with three roots: ``model`` (its
-    resolved nee_models entry), ``train`` (train_nee settings such as ``lr``, ``batch_size``)
-    and ``phase`` (its schedule's phases by name; networks only)."""
-    raw = expand_variants(get_section(params, "nee_models"), where="nee_models")
-    if model not in raw:
-        raise ConfigError(f"params.yaml: nee_models has no {model!r}; have {sorted(raw)}")
-    entry = raw[model]
-    train = get_section(params, "train_nee")
-    tree: dict[str, Any] = {
-        "model": entry,
-        "train": {k: v for k, v in train.items() if k not in _NOT_TUNABLE},
-        "phase": {},
-    }
-    if entry.get("kind") == "neural":
-        schedule = entry.get("schedule")
-        phases = (train.get("schedules") or {}).get(schedule)
-        if phases is None:
-            raise ConfigError(f"params.yaml: train_nee.schedules has no {schedule!r} ({model})")
-        tree["phase"] = {str(ph["name"]): ph for ph in phases}
-    return tree
+    """What tuning may change for ``model`` (:func:`pernn.train.runs.config_tree` on
+    ``nee_models`` and ``train_nee``)."""
+    return runs.config_tree(params, "nee_models", "train_nee", model, TrainNeeConfig.NOT_TUNABLE)
 
 
 def configured(
     params: Mapping[str, Any], model: str, overrides: Mapping[str, Any]
 ) -> tuple[ModelEntry, TrainNeeConfig]:
-    """``model``'s entry and training configuration with ``overrides`` (dotted keys of
-    :func:`config_tree`, e.g. from the tuned file) applied."""
-    from pernn.tune.overrides import apply_overrides
+    """``model``'s entry and training configuration with ``overrides`` applied."""
+    return runs.configured(
+        params, "nee_models", "train_nee", TrainNeeConfig, model, overrides, build_entry
+    )
 
-    tree = apply_overrides(config_tree(params, model), overrides)
-    entry_raw = tree["model"]
-    where = f"nee_models.{model} (tuned)"
-    entry: ModelEntry
-    if entry_raw.get("kind") == "neural":
-        entry = from_dict(NeuralEntry, entry_raw, where=where)
-    else:
-        entry = from_dict(TreeEntry, entry_raw, where=where)
-    train = dict(get_section(params, "train_nee"))
-    train.update(tree["train"])
-    if isinstance(entry, NeuralEntry):
-        train["schedules"] = {**train["schedules"], entry.schedule: list(tree["phase"].values())}
-    return entry, from_dict(TrainNeeConfig, train, where="train_nee (tuned)")
+
+def resolved(params: Mapping[str, Any], model: str) -> dict[str, Any]:
+    """What ``model``'s stages run with (``params/resolved/nee/<model>.yaml``): its entry,
+    the train keys, its phases, the seeds, its drivers and the physics constants."""
+    data_cfg = load("nee_data", NeeDataConfig, params)
+    entry = build_entry(
+        runs.config_tree(params, "nee_models", "train_nee", model)["model"], f"nee_models.{model}"
+    )
+    return runs.resolved_model(
+        params,
+        "nee_models",
+        "train_nee",
+        model,
+        TrainNeeConfig.NOT_TUNABLE,
+        features=list(data_cfg.resolve(entry.features)),
+        physics=dict(params.get("physics") or {}) if isinstance(entry, NeuralEntry) else {},
+    )
 
 
 def load(name: str, cls: type[Any], params: Mapping[str, Any] | None = None) -> Any:

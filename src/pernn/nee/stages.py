@@ -18,8 +18,10 @@ from pernn.nee import evaluate as ev
 from pernn.nee import gaps as gapfill
 from pernn.nee import scoring
 from pernn.nee.data import load_splits, read_model_table, site_dir
-from pernn.nee.train import TrainContext, model_tags, parent_group, train_one
-from pernn.tracking import Tracker, TrackingConfig, file_digest, git_commit
+from pernn.nee.train import group_config, model_tags, train_seed
+from pernn.overrides import choice_tags, tuned_choice
+from pernn.tracking import Run, Tracker, TrackingConfig, file_digest, git_commit
+from pernn.train import runs
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +37,27 @@ def data_version(data_cfg: nc.NeeDataConfig) -> str:
     """Digest of the data a model learns from (train and validation tables)."""
     d = site_dir(data_cfg)
     return file_digest(*(d / f"{s}.parquet" for s in ("train", "val")))
+
+
+def run_context(
+    data_cfg: nc.NeeDataConfig, config_info: Mapping[str, Any], stage: str
+) -> runs.RunContext:
+    """The provenance of a NEE training run: data version (and MLflow dataset), commit, stage
+    and the tuned-configuration choice."""
+    version = data_version(data_cfg)
+    return runs.RunContext(
+        case_study=EXPERIMENT,
+        data_version=version,
+        git_commit=git_commit(),
+        dvc_stage=os.environ.get("PERNN_DVC_STAGE", stage),
+        tuned=bool(config_info.get("tuned", False)),
+        extra_tags=choice_tags(config_info),
+        dataset={
+            "name": f"{data_cfg.site} train+val",
+            "source": site_dir(data_cfg),
+            "digest": version,
+        },
+    )
 
 
 def _entry(params: Mapping[str, Any], model: str) -> nc.ModelEntry:
@@ -63,8 +86,6 @@ def tuned_configuration(
     tune stage's best configuration applied when ``train_nee.use_tuned`` is true and the
     tuned file says a study found one. The third value describes the choice (for the metrics,
     the report and the MLflow tags)."""
-    from pernn.tune.overrides import tuned_choice
-
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
     entry = _entry(params, model)
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
@@ -84,56 +105,52 @@ def run_train(
     out_dir: Path,
     metrics_path: Path,
     tuned_path: Path | None = None,
+    resolved_path: Path | None = None,
 ) -> dict[str, Any]:
     """Train one model for each seed (stage ``train_nee@<model>``) into
     ``out_dir/seed_<k>/``; the per-seed summaries go to ``metrics_path``. With ``tuned_path``
     (the tune stage's output) the tuned configuration may apply (see
-    :func:`tuned_configuration`)."""
+    :func:`tuned_configuration`). ``resolved_path`` (the stage's DVC dependency, written by
+    ``configure_nee``) must agree with params.yaml."""
     params = params or load_params()
+    if resolved_path is not None:
+        runs.check_resolved(resolved_path, nc.resolved(params, model))
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     entry, train_cfg, config_info = tuned_configuration(params, model, tuned_path)
     seeds = list(train_cfg.seeds if seeds is None else seeds)
     features = data_cfg.resolve(entry.features)
     splits = load_splits(data_cfg, ("train", "val"), features)
     physics = get_section(params, "physics") if "physics" in params else {}
-    from pernn.tune.overrides import choice_tags
-
-    extra_tags = choice_tags(config_info)
-    ctx = TrainContext(
-        data_version=data_version(data_cfg),
-        git_commit=git_commit(),
-        dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"train_nee@{model}"),
-        tuned=bool(config_info["tuned"]),
-        extra_tags=extra_tags,
-    )
+    ctx = run_context(data_cfg, config_info, f"train_nee@{model}")
     tracker = _tracker(params)
-    summaries: dict[str, Any] = {}
-    with io.atomic_dir(out_dir) as tmp:
-        for seed in seeds:
-            log_params = flatten(
-                {
-                    "model": to_dict(entry),
-                    "nee_data": {**to_dict(data_cfg), "features": list(features)},
-                    "train": {k: v for k, v in to_dict(train_cfg).items() if k != "schedules"},
-                    "schedule": to_dict(
-                        train_cfg.schedules.get(getattr(entry, "schedule", ""), ())
-                    ),
-                    "physics": physics,
-                    "seed": seed,
-                }
-            )
-            summaries[str(seed)] = train_one(
-                model,
-                entry,
-                splits,
-                train_cfg,
-                physics,
-                seed,
-                tmp / f"seed_{seed}",
-                tracker,
-                ctx,
-                log_params,
-            )
+
+    def params_for_seed(seed: int) -> dict[str, Any]:
+        return flatten(
+            {
+                "model": to_dict(entry),
+                "nee_data": {**to_dict(data_cfg), "features": list(features)},
+                "train": train_cfg.loggable(),
+                "schedule": to_dict(train_cfg.schedules.get(getattr(entry, "schedule", ""), ())),
+                "physics": physics,
+                "seed": seed,
+            }
+        )
+
+    def train(seed: int, out: Path, run: Run) -> dict[str, Any]:
+        return train_seed(model, entry, splits, train_cfg, physics, seed, out, run, tracker)
+
+    summaries = runs.train_seeds(
+        model,
+        seeds,
+        out_dir,
+        train,
+        tracker,
+        ctx,
+        model_tags(model, entry),
+        group_config(entry, train_cfg),
+        params_for_seed,
+        {k: len(v) for k, v in splits.items()},
+    )
     result = {
         "model": model,
         "config": config_info,
@@ -207,8 +224,6 @@ def run_evaluate(
     }
     io.write_json(result, metrics_path)
     if tracker.enabled:
-        from pernn.tracking import Run
-
         for seed, run_id in run_ids.items():
             if run_id:
                 run = Run(run_id)
@@ -219,15 +234,9 @@ def run_evaluate(
         if len(parent_ids) == 1:  # the training stage's parent run (tuned or not)
             parent = Run(parent_ids.pop())
         else:
-            ctx = TrainContext(data_version=data_version(data_cfg), git_commit=git_commit())
-            tags = {
-                "case_study": "nee",
-                **model_tags(model, entry),
-                "tuned": str(tuned).lower(),
-                "git_commit": ctx.git_commit,
-                "data_version": ctx.data_version,
-            }
-            parent = tracker.parent(model, parent_group(model, entry, train_cfg, ctx), tags)
+            ctx = run_context(data_cfg, {"tuned": tuned}, "")
+            tags = {**ctx.tags(), **model_tags(model, entry)}
+            parent = tracker.parent(model, ctx.group(model, group_config(entry, train_cfg)), tags)
         parent.log_metrics({k: v["mean"] for k, v in agg.items()})
         parent.log_metrics({f"{k}_sd": v["sd"] for k, v in agg.items()})
         parent.set_tags({"n_seeds": len(per_seed)})
@@ -349,8 +358,6 @@ def _log_scores(
     """Equal-points test scores (fallback view) of each model's chosen variant: per seed on the
     seed's training run (mean over placements) and on the model's parent run (with the sd over
     placements): ``gap_<len>/mae``, ``gap_<len>/r2``, ``gap_<len>/coverage``."""
-    from pernn.tracking import Run
-
     test = scores[(scores["split"] == "test") & (scores["view"] == "fallback")]
     for m in models:
         path = train_metrics_root / f"{m}.json"

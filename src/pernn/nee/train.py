@@ -9,51 +9,30 @@ writes to its metrics file.
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import torch
 
 from pernn import io
 from pernn.baselines.trees import TreeRegressor
 from pernn.config import to_dict
 from pernn.nee.config import ModelEntry, NeuralEntry, TrainNeeConfig, TreeEntry
 from pernn.nee.data import OUTPUT, NeeSplit, problem_spec, target_std
+from pernn.nee.export import flat_model, input_example
 from pernn.nn.checkpoint import save_model
-from pernn.nn.registry import build_model, parameter_table
-from pernn.tracking import Run, Tracker, config_digest
-from pernn.train.loop import EpochCallback, FitResult, fit
+from pernn.tracking import Run, Tracker
+from pernn.train import runs
+from pernn.train.loop import EpochCallback
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class TrainContext:
-    """Everything besides the model entry that identifies a training run."""
-
-    data_version: str
-    git_commit: str
-    dvc_stage: str = ""
-    tuned: bool = False
-    extra_tags: dict[str, str] = field(default_factory=dict)
 
 
 def model_tags(name: str, entry: ModelEntry) -> dict[str, str]:
     """Run tags a user filters by in the MLflow UI (ablation flags)."""
     if isinstance(entry, NeuralEntry):
-        net = entry.net
-        return {
-            "model": name,
-            "family": "neural",
-            "physics": net.physics or "none",
-            "physics_mode": net.physics_mode if net.physics else "none",
-            "residual": "yes" if net.residual is not None else "no",
-            "layer": net.encoder.layer,
-        }
+        return runs.network_tags(name, entry.net)
     return {
         "model": name,
         "family": entry.kind,
@@ -64,14 +43,12 @@ def model_tags(name: str, entry: ModelEntry) -> dict[str, str]:
     }
 
 
-def parent_group(
-    name: str, entry: ModelEntry, train_cfg: TrainNeeConfig, ctx: TrainContext
-) -> str:
-    """Seeds of one model, configuration and data share one parent run."""
-    cfg = {"entry": to_dict(entry), "data": ctx.data_version, "tuned": ctx.tuned}
+def group_config(entry: ModelEntry, train_cfg: TrainNeeConfig) -> dict[str, Any]:
+    """What identifies a model's configuration (its parent run, with the data version)."""
+    cfg: dict[str, Any] = {"entry": to_dict(entry)}
     if isinstance(entry, NeuralEntry):
         cfg["train"] = to_dict(train_cfg.train_config(entry.schedule))
-    return config_digest({"name": f"nee:{name}", **cfg})
+    return cfg
 
 
 def train_neural(
@@ -88,21 +65,21 @@ def train_neural(
 ) -> dict[str, Any]:
     """Build, train (phases from the entry's schedule) and save one network."""
     problem = problem_spec(splits["train"])
-    torch.manual_seed(seed)  # the initial weights come from the seed too
-    model = build_model(entry.net, problem, physics_params)
-    counts = parameter_table(model)
-    log.info("%s seed %d: %d parameters %s", name, seed, counts["total"], counts)
-    cfg = train_cfg.train_config(entry.schedule)
-    result = fit(
-        model,
+    trained = runs.fit_network(
+        name,
+        entry.net,
+        problem,
+        physics_params,
+        train_cfg,
+        entry.schedule,
         splits["train"].tensors,
         splits["val"].tensors,
-        cfg,
         target_std(problem),
-        seed=seed,
-        output=OUTPUT,
-        callbacks=callbacks,
+        seed,
+        OUTPUT,
+        callbacks,
     )
+    model, result = trained.model, trained.result
     run.log_history(result.history)
     save_model(
         model,
@@ -113,31 +90,11 @@ def train_neural(
         meta={"name": name, "seed": seed},
     )
     io.write_csv(pd.DataFrame(result.history), out_dir / "history.csv", index=False)
-    final = result.history[-1] if result.history else {}
-    summary: dict[str, Any] = {
-        "model": name,
-        "seed": seed,
-        "parameters": counts,
-        "phases": [vars(p) for p in result.phases],
-        "samples_per_second": result.samples_per_second,
-        "val": {k[4:]: v for k, v in _best_val(result).items()},
-        "final_lr": final.get("lr"),
-    }
+    summary = trained.summary(name, seed)
+    summary["final_lr"] = result.history[-1].get("lr") if result.history else None
     if tracker is not None and train_cfg.log_model:
-        from pernn.nee.export import flat_model, input_example
-
         tracker.log_model(run, flat_model(model), input_example(splits["val"]))
     return summary
-
-
-def _best_val(result: FitResult) -> dict[str, float]:
-    """Validation metrics at the epoch the last phase restored (its best by its monitor)."""
-    if not result.history or not result.phases:
-        return {}
-    last = result.phases[-1]
-    rows = [r for r in result.history if r["phase"] == last.name]
-    best = next((r for r in rows if r["epoch"] == last.best_epoch), rows[-1])
-    return {k: float(v) for k, v in best.items() if k.startswith("val/")}
 
 
 def train_tree(
@@ -165,7 +122,7 @@ def train_tree(
     }
 
 
-def train_one(
+def train_seed(
     name: str,
     entry: ModelEntry,
     splits: Mapping[str, NeeSplit],
@@ -173,41 +130,13 @@ def train_one(
     physics_params: Mapping[str, Mapping[str, Any]],
     seed: int,
     out_dir: Path,
-    tracker: Tracker,
-    ctx: TrainContext,
-    params_for_log: Mapping[str, Any],
+    run: Run,
+    tracker: Tracker | None = None,
+    callbacks: Sequence[EpochCallback] = (),
 ) -> dict[str, Any]:
-    """Train ``name`` for ``seed`` into ``out_dir`` (written atomically as a whole)."""
-    tags = {
-        "case_study": "nee",
-        **model_tags(name, entry),
-        "tuned": str(ctx.tuned).lower(),
-        "git_commit": ctx.git_commit,
-        "data_version": ctx.data_version,
-        **ctx.extra_tags,
-    }
-    group = parent_group(name, entry, train_cfg, ctx)
-    parent = tracker.parent(name, group, tags)
-    t0 = time.perf_counter()
-    with (
-        tracker.run(
-            f"{name}-seed{seed}", {**tags, "seed": seed, "dvc_stage": ctx.dvc_stage}, parent
-        ) as run,
-        io.atomic_dir(out_dir) as tmp,
-    ):
-        run.log_params(params_for_log)
-        if isinstance(entry, NeuralEntry):
-            summary = train_neural(
-                name, entry, splits, train_cfg, physics_params, seed, tmp, run, tracker
-            )
-        else:
-            summary = train_tree(name, entry, splits, seed, tmp)
-        summary["seconds"] = time.perf_counter() - t0
-        summary["n_rows"] = {k: len(v) for k, v in splits.items()}
-        summary["run_id"] = run.run_id
-        summary["parent_run_id"] = parent.run_id
-        run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
-        run.log_metrics({"parameters": float(summary["parameters"]["total"])})
-        run.set_tags({"parameters": summary["parameters"]["total"]})
-        run.log_artifact(tmp / "history.csv")
-    return summary
+    """One seed of a network or a tree into ``out_dir`` (the tune stage's trials too)."""
+    if isinstance(entry, NeuralEntry):
+        return train_neural(
+            name, entry, splits, train_cfg, physics_params, seed, out_dir, run, tracker, callbacks
+        )
+    return train_tree(name, entry, splits, seed, out_dir)

@@ -9,12 +9,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from pernn.config import expand_variants, from_dict, get_section, load_params
-from pernn.errors import ConfigError
 from pernn.nn.registry import NeuralModelConfig
-from pernn.train.loop import PhaseConfig, SchedulerConfig, TrainConfig
+from pernn.train import runs
+from pernn.train.loop import TrainConfig
+from pernn.train.runs import TrainSettings
 
 SourceFormat = Literal["scr_csv", "bridge"]
 
@@ -97,47 +98,21 @@ Phase2Data = Literal["d2", "d1+d2"]
 
 
 @dataclass(frozen=True)
-class TrainSteeringConfig:
-    models: tuple[str, ...]
-    seeds: tuple[int, ...]
-    schedules: dict[str, tuple[PhaseConfig, ...]]
+class TrainSteeringConfig(TrainSettings):
+    """Section ``train_steering``: the shared training keys (:class:`TrainSettings`) plus the
+    steering ones."""
+
+    NOT_TUNABLE: ClassVar[tuple[str, ...]] = (*TrainSettings.NOT_TUNABLE, "export_numpy")
+
+    batch_size: int = 512
+    threads: int = 2
+    zero_init_residual: bool = True  # residual output layer starts at 0: PERNN = PENN at start
     phase2_data: Phase2Data = "d1+d2"  # rows of the steering loss: D2 only, or D1 and D2
     stride: int = 1  # every stride-th tick of each training / validation episode
-    max_epochs: int | None = None  # caps every phase's epochs (the quick profile)
-    batch_size: int = 512
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    loss_scale: Literal["standard", "raw"] = "standard"
-    grad_clip: float | None = None
-    scheduler: SchedulerConfig | None = None
-    threads: int = 2
     export_numpy: bool = True  # also write policy.npz (the live evaluation's fast policy)
-    zero_init_residual: bool = True  # residual output layer starts at 0: PERNN = PENN at start
-    use_tuned: bool = True  # apply the tune stage's best configuration (when it found one)
 
-    def train_config(self, schedule: str) -> TrainConfig:
-        if schedule not in self.schedules:
-            raise ConfigError(
-                f"params.yaml: train_steering.schedules has no {schedule!r}; "
-                f"have {sorted(self.schedules)}"
-            )
-        phases = self.schedules[schedule]
-        if self.max_epochs is not None:
-            import dataclasses
-
-            phases = tuple(
-                dataclasses.replace(p, epochs=min(p.epochs, self.max_epochs)) for p in phases
-            )
-        return TrainConfig(
-            phases=phases,
-            batch_size=self.batch_size,
-            lr=self.lr,
-            weight_decay=self.weight_decay,
-            loss_scale=self.loss_scale,
-            grad_clip=self.grad_clip,
-            scheduler=self.scheduler,
-            threads=self.threads,
-        )
+    def train_config(self, schedule: str, section: str = "train_steering") -> TrainConfig:
+        return super().train_config(schedule, section)
 
 
 @dataclass(frozen=True)
@@ -212,49 +187,51 @@ def load_models(params: Mapping[str, Any] | None = None) -> dict[str, SteeringEn
     """Every entry of ``steering_models`` with its variants resolved."""
     params = params or load_params()
     raw = expand_variants(get_section(params, "steering_models"), where="steering_models")
-    return {
-        name: from_dict(SteeringEntry, entry, where=f"steering_models.{name}")
-        for name, entry in raw.items()
-    }
+    return {name: build_entry(entry, f"steering_models.{name}") for name, entry in raw.items()}
 
 
-# Keys of train_steering that are not one model's training configuration (never tuned).
-_NOT_TUNABLE = ("models", "seeds", "schedules", "use_tuned", "export_numpy")
+def build_entry(raw: Mapping[str, Any], where: str) -> SteeringEntry:
+    return from_dict(SteeringEntry, raw, where=where)
 
 
 def config_tree(params: Mapping[str, Any], model: str) -> dict[str, Any]:
-    """What tuning may change for ``model``, as plain data with three roots: ``model`` (its
-    resolved steering_models entry), ``train`` (train_steering settings such as ``lr``,
-    ``batch_size``) and ``phase`` (its schedule's phases by name)."""
-    raw = expand_variants(get_section(params, "steering_models"), where="steering_models")
-    if model not in raw:
-        raise ConfigError(f"params.yaml: steering_models has no {model!r}; have {sorted(raw)}")
-    entry = raw[model]
-    train = get_section(params, "train_steering")
-    schedule = entry.get("schedule")
-    phases = (train.get("schedules") or {}).get(schedule)
-    if phases is None:
-        raise ConfigError(f"params.yaml: train_steering.schedules has no {schedule!r} ({model})")
-    return {
-        "model": entry,
-        "train": {k: v for k, v in train.items() if k not in _NOT_TUNABLE},
-        "phase": {str(ph["name"]): ph for ph in phases},
-    }
+    """What tuning may change for ``model`` (:func:`pernn.train.runs.config_tree` on
+    ``steering_models`` and ``train_steering``)."""
+    return runs.config_tree(
+        params, "steering_models", "train_steering", model, TrainSteeringConfig.NOT_TUNABLE
+    )
 
 
 def configured(
     params: Mapping[str, Any], model: str, overrides: Mapping[str, Any]
 ) -> tuple[SteeringEntry, TrainSteeringConfig]:
-    """``model``'s entry and training configuration with ``overrides`` (dotted keys of
-    :func:`config_tree`, e.g. from the tuned file) applied."""
-    from pernn.tune.overrides import apply_overrides
+    """``model``'s entry and training configuration with ``overrides`` applied."""
+    return runs.configured(
+        params,
+        "steering_models",
+        "train_steering",
+        TrainSteeringConfig,
+        model,
+        overrides,
+        build_entry,
+    )
 
-    tree = apply_overrides(config_tree(params, model), overrides)
-    entry = from_dict(SteeringEntry, tree["model"], where=f"steering_models.{model} (tuned)")
-    train = dict(get_section(params, "train_steering"))
-    train.update(tree["train"])
-    train["schedules"] = {**train["schedules"], entry.schedule: list(tree["phase"].values())}
-    return entry, from_dict(TrainSteeringConfig, train, where="train_steering (tuned)")
+
+def resolved(params: Mapping[str, Any], model: str) -> dict[str, Any]:
+    """What ``model``'s stages run with (``params/resolved/steering/<model>.yaml``): its
+    entry, the train keys, its phases, the seeds, the feature set, the physics constants (the
+    car's are read from ``torcs.car`` when ``auto``)."""
+    split = get_section(params, "split_steering")
+    return runs.resolved_model(
+        params,
+        "steering_models",
+        "train_steering",
+        model,
+        TrainSteeringConfig.NOT_TUNABLE,
+        features=list(split["features"]),
+        physics=dict(get_section(params, "steering_physics")),
+        car=get_section(params, "torcs.car"),
+    )
 
 
 def load_data_config(params: Mapping[str, Any]) -> SteeringDataConfig:

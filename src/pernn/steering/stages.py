@@ -15,13 +15,16 @@ import numpy as np
 import pandas as pd
 
 from pernn import io
+from pernn.checks import write_outcome
 from pernn.config import flatten, from_dict, load_params, to_dict
 from pernn.errors import ConfigError
+from pernn.overrides import choice_tags, tuned_choice
 from pernn.steering import columns as sc
 from pernn.steering import config as scfg
 from pernn.steering.car import car_geometry
 from pernn.torcs.config import TorcsConfig
 from pernn.tracking import Run, Tracker, TrackingConfig, file_digest, git_commit
+from pernn.train import runs
 
 if TYPE_CHECKING:
     from pernn.steering.data import SteeringSplit
@@ -97,10 +100,7 @@ def run_validate(
     cfg: scfg.ValidateConfig = scfg.load("validate_torcs", scfg.ValidateConfig, params)
     df = io.read_parquet(inp)
     rep = validate.validate_table(df, cfg, source=str(inp))
-    io.write_json(rep.to_dict(), report_json)
-    io.write_text(validate.report_markdown(rep), report_md)
-    validate.raise_on_critical(rep, report_md)
-    return rep.to_dict()
+    return write_outcome(rep, validate.report_markdown(rep), report_json, report_md)
 
 
 def run_clean(
@@ -166,8 +166,6 @@ def tuned_configuration(
     the tune stage's best configuration applied when ``train_steering.use_tuned`` is true and
     the tuned file says a study found one. The third value describes the choice (for the
     metrics, the report and the MLflow tags)."""
-    from pernn.tune.overrides import tuned_choice
-
     train_cfg: scfg.TrainSteeringConfig = scfg.load(
         "train_steering", scfg.TrainSteeringConfig, params
     )
@@ -241,16 +239,19 @@ def run_train(
     metrics_path: Path,
     curves: Path | None = None,
     tuned_path: Path | None = None,
+    resolved_path: Path | None = None,
 ) -> dict[str, Any]:
     """Train one model for each seed (stage ``train_steering@<model>``) into
     ``out_dir/seed_<k>/``; the per-seed summaries go to ``metrics_path`` and, with
     ``curves``, each seed's learning curve to ``curves/seed_<k>.csv`` (``dvc plots``). With
     ``tuned_path`` (the tune stage's output) the tuned configuration may apply (see
-    :func:`tuned_configuration`)."""
-    from pernn.steering.train import TrainContext, train_one
-    from pernn.tune.overrides import choice_tags
+    :func:`tuned_configuration`). ``resolved_path`` (the stage's DVC dependency, written by
+    ``configure_steering``) must agree with params.yaml."""
+    from pernn.steering.train import group_config, model_tags, train_seed
 
     params = _params(params)
+    if resolved_path is not None:
+        runs.check_resolved(resolved_path, scfg.resolved(params, model))
     split_cfg: scfg.SplitConfig = scfg.load("split_steering", scfg.SplitConfig, params)
     entry, train_cfg, config_info = tuned_configuration(params, model, tuned_path)
     seeds = list(train_cfg.seeds if seeds is None else seeds)
@@ -260,43 +261,50 @@ def run_train(
     import torch
 
     torch.set_num_threads(train_cfg.threads)
-    ctx = TrainContext(
-        data_version=data_version(processed_dir),
+    version = data_version(processed_dir)
+    ctx = runs.RunContext(
+        case_study=EXPERIMENT,
+        data_version=version,
         git_commit=git_commit(),
         dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"train_steering@{model}"),
-        car=car,
         tuned=bool(config_info["tuned"]),
-        extra_tags=choice_tags(config_info),
+        extra_tags={
+            **choice_tags(config_info),
+            "car": car.get("car", ""),
+            "wheelbase_m": str(car.get("wheelbase_m", "")),
+        },
+        dataset={"name": "steering train+val", "source": processed_dir, "digest": version},
     )
     tracker = _tracker(params)
-    summaries: dict[str, Any] = {}
-    with io.atomic_dir(out_dir) as tmp:
-        for seed in seeds:
-            log_params = flatten(
-                {
-                    "model": to_dict(entry),
-                    "train": {k: v for k, v in to_dict(train_cfg).items() if k != "schedules"},
-                    "schedule": to_dict(train_cfg.schedules.get(entry.schedule, ())),
-                    "physics": physics,
-                    "features": {"n": len(features), "set": list(split_cfg.features)},
-                    "train_tracks": tracks,
-                    "seed": seed,
-                }
-            )
-            summaries[str(seed)] = train_one(
-                model,
-                entry,
-                train,
-                val,
-                train_cfg,
-                physics,
-                seed,
-                tmp / f"seed_{seed}",
-                tracker,
-                ctx,
-                log_params,
-                len(tracks),
-            )
+
+    def params_for_seed(seed: int) -> dict[str, Any]:
+        return flatten(
+            {
+                "model": to_dict(entry),
+                "train": train_cfg.loggable(),
+                "schedule": to_dict(train_cfg.schedules.get(entry.schedule, ())),
+                "physics": physics,
+                "features": {"n": len(features), "set": list(split_cfg.features)},
+                "train_tracks": tracks,
+                "seed": seed,
+            }
+        )
+
+    def train_one(seed: int, out: Path, run: Run) -> dict[str, Any]:
+        return train_seed(model, entry, train, val, train_cfg, physics, seed, out, run)
+
+    summaries = runs.train_seeds(
+        model,
+        seeds,
+        out_dir,
+        train_one,
+        tracker,
+        ctx,
+        model_tags(model, entry, len(tracks)),
+        group_config(entry, train_cfg),
+        params_for_seed,
+        {"train": len(train), "val": len(val)},
+    )
     if curves is not None:
         with io.atomic_dir(curves) as tmp:
             for seed in seeds:
@@ -530,7 +538,6 @@ def run_report(
         "max_time_s": ev_cfg.max_time_s,
         "stride": train_cfg.stride,
         "phase2_data": train_cfg.phase2_data,
-        "profile": params.get("profile"),
         "controller": to_dict(ev_cfg.controller),
         "entries": {m: to_dict(e) for m, e in scfg.load_models(params).items()},
     }

@@ -252,11 +252,22 @@ def unique_race_name(*parts: object) -> str:
     return f"{clean}-{uuid.uuid4().hex[:8]}"
 
 
+RUNS_ENV = "PERNN_TORCS_RUNS"
+
+
+def runs_root(cfg: TorcsConfig) -> Path:
+    """Where episodes' run folders go: ``$PERNN_TORCS_RUNS`` if set (the test session sets its
+    own, so tests never touch the folders of a pipeline running beside them), else
+    ``<local_dir>/runs``."""
+    env = os.environ.get(RUNS_ENV)
+    return Path(env) if env else cfg.local_dir / "runs"
+
+
 @contextlib.contextmanager
 def run_dir(cfg: TorcsConfig, race: Race, keep: bool = False) -> Iterator[RunDir]:
-    """A fresh folder under ``<local_dir>/runs``; removed afterwards unless the episode failed
+    """A fresh folder under :func:`runs_root`; removed afterwards unless the episode failed
     (and ``keep_failed_runs``) or ``keep``."""
-    base = cfg.local_dir / "runs"
+    base = runs_root(cfg)
     base.mkdir(parents=True, exist_ok=True)
     path = Path(tempfile.mkdtemp(prefix=f"{race.name}.", dir=base))
     rd = RunDir(path, race.name)

@@ -2,7 +2,7 @@
 
 - :mod:`pernn.tune.config`: the params sections (``tune:`` how to run, ``tune_<case>:`` what to
   search) as frozen dataclasses.
-- :mod:`pernn.tune.overrides`: dotted-key overrides of a model's configuration tree and the
+- :mod:`pernn.overrides`: dotted-key overrides of a model's configuration tree and the
   tuned file (``params/tuned_<case>/<model>.yaml``) the training stages read. No Optuna import:
   training code can use it cheaply.
 - :mod:`pernn.tune.space`: a search space resolved against one model's configuration.

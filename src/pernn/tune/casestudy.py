@@ -19,6 +19,7 @@ from typing import Any
 
 from pernn.errors import ConfigError
 from pernn.tracking import Run, Tracker, TrackingConfig, config_digest
+from pernn.train.loop import EpochCallback
 from pernn.tune.config import StudyConfig, load_study_config
 from pernn.tune.space import Space, resolve_space
 
@@ -86,6 +87,30 @@ class CaseStudy(abc.ABC):
         """Train ``model`` with ``overrides`` and return ``config.metric`` on validation."""
 
     # --- generic ------------------------------------------------------------------------
+    def pruning_callback(self, ctx: TrialContext, last_phase: str) -> EpochCallback:
+        """An epoch callback that reports the objective of every epoch of ``last_phase`` (the
+        phase that optimises it) to the pruner: step = epoch in that phase, so trials with
+        different warm-start lengths compare like with like."""
+        metric = self.config.metric
+
+        def on_epoch(
+            phase: str, epoch: int, global_epoch: int, metrics: Mapping[str, float]
+        ) -> None:
+            if phase == last_phase and metric in metrics:
+                ctx.report(epoch, metrics[metric])
+
+        return on_epoch
+
+    def objective_value(self, model: str, summary: Mapping[str, Any]) -> float:
+        """The objective (``config.metric``, a validation metric) from a seed's summary."""
+        key = self.config.metric.removeprefix("val/")
+        if key not in summary["val"]:
+            raise KeyError(
+                f"objective {self.config.metric!r} is not a validation metric of {model}; "
+                f"have {sorted(summary['val'])}"
+            )
+        return float(summary["val"][key])
+
     def space(self, model: str) -> Space:
         family = self.family(model)
         spaces = self.config.spaces

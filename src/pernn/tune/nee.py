@@ -17,7 +17,9 @@ from typing import Any
 
 from pernn.config import get_section
 from pernn.nee import config as nc
-from pernn.nee.data import NeeSplit
+from pernn.nee.data import NeeSplit, load_splits
+from pernn.nee.stages import data_version
+from pernn.nee.train import model_tags, train_seed
 from pernn.tune.casestudy import CaseStudy, TrialContext
 
 
@@ -49,8 +51,6 @@ class NeeCaseStudy(CaseStudy):
 
     def data_version(self) -> str:
         if self._data_version is None:
-            from pernn.nee.stages import data_version
-
             self._data_version = data_version(self.data_cfg)
         return self._data_version
 
@@ -58,55 +58,35 @@ class NeeCaseStudy(CaseStudy):
         return self.data_cfg.site
 
     def tags(self, model: str) -> dict[str, str]:
-        from pernn.nee.train import model_tags
-
         return {"case_study": "nee", **model_tags(model, self.entries[model])}
 
     def splits(self, features: tuple[str, ...] | None = None) -> dict[str, NeeSplit]:
         """Train and validation only, for one driver set (loaded once per worker)."""
-        from pernn.nee.data import load_splits
-
         key = self.data_cfg.features if features is None else features
         if key not in self._splits:
             self._splits[key] = load_splits(self.data_cfg, ("train", "val"), key)
         return self._splits[key]
 
     def objective(self, model: str, overrides: Mapping[str, Any], ctx: TrialContext) -> float:
-        from pernn.nee.train import train_neural, train_tree
-
         entry, train_cfg = nc.configured(self.params, model, overrides)
         splits = self.splits(self.data_cfg.resolve(entry.features))
-        key = self.config.metric.removeprefix("val/")
+        callbacks = []
+        if isinstance(entry, nc.NeuralEntry):
+            last = train_cfg.train_config(entry.schedule).phases[-1].name
+            callbacks.append(self.pruning_callback(ctx, last))
+        physics = get_section(self.params, "physics") if "physics" in self.params else {}
         with tempfile.TemporaryDirectory(prefix="pernn-trial-") as tmp:
-            if isinstance(entry, nc.NeuralEntry):
-                phases = train_cfg.train_config(entry.schedule).phases
-                last = phases[-1].name
-
-                def on_epoch(
-                    phase: str, epoch: int, global_epoch: int, metrics: Mapping[str, float]
-                ) -> None:
-                    if phase == last and self.config.metric in metrics:
-                        ctx.report(epoch, metrics[self.config.metric])
-
-                physics = get_section(self.params, "physics") if "physics" in self.params else {}
-                summary = train_neural(
-                    model,
-                    entry,
-                    splits,
-                    train_cfg,
-                    physics,
-                    ctx.seed,
-                    Path(tmp),
-                    ctx.run,
-                    tracker=None,
-                    callbacks=[on_epoch],
-                )
-            else:
-                summary = train_tree(model, entry, splits, ctx.seed, Path(tmp))
-                ctx.run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
-        if key not in summary["val"]:
-            raise KeyError(
-                f"objective {self.config.metric!r} is not a validation metric of {model}; "
-                f"have {sorted(summary['val'])}"
+            summary = train_seed(
+                model,
+                entry,
+                splits,
+                train_cfg,
+                physics,
+                ctx.seed,
+                Path(tmp),
+                ctx.run,
+                callbacks=callbacks,
             )
-        return float(summary["val"][key])
+        if not isinstance(entry, nc.NeuralEntry):  # no per-epoch history: log the result
+            ctx.run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
+        return self.objective_value(model, summary)

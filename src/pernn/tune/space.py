@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 from pernn.config import to_dict
 from pernn.errors import ConfigError
+from pernn.overrides import get_path, has_path
 from pernn.tune.config import ParamSpec
-from pernn.tune.overrides import get_path, has_path
 
 if TYPE_CHECKING:
     import optuna

@@ -18,14 +18,13 @@ import dataclasses
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pernn import io
 from pernn.steering import config as scfg
+from pernn.steering.stages import TrainingData, data_version, training_data
+from pernn.steering.train import model_tags, train_seed
 from pernn.tune.casestudy import CaseStudy, TrialContext
-
-if TYPE_CHECKING:
-    from pernn.steering.stages import TrainingData
 
 
 class SteeringCaseStudy(CaseStudy):
@@ -54,14 +53,10 @@ class SteeringCaseStudy(CaseStudy):
 
     def data_version(self) -> str:
         if self._data_version is None:
-            from pernn.steering.stages import data_version
-
             self._data_version = data_version(self.data_cfg.processed_dir)
         return self._data_version
 
     def tags(self, model: str) -> dict[str, str]:
-        from pernn.steering.train import model_tags
-
         entry = self.entries[model]
         if self._train_sets is None:
             self._train_sets = io.read_json(self.data_cfg.split_report)["train_sets"]
@@ -74,8 +69,6 @@ class SteeringCaseStudy(CaseStudy):
         """Train and validation tensors (loaded once per worker and training set)."""
         key = (entry.train_set, train_cfg.stride, train_cfg.phase2_data)
         if key not in self._data:
-            from pernn.steering.stages import training_data
-
             self._data[key] = training_data(
                 self.params,
                 model,
@@ -87,20 +80,10 @@ class SteeringCaseStudy(CaseStudy):
         return self._data[key]
 
     def objective(self, model: str, overrides: Mapping[str, Any], ctx: TrialContext) -> float:
-        from pernn.steering.train import train_seed
-
         entry, train_cfg = scfg.configured(self.params, model, overrides)
         train_cfg = dataclasses.replace(train_cfg, export_numpy=False)  # no live policy needed
         data = self.data(model, entry, train_cfg)
         last = train_cfg.train_config(entry.schedule).phases[-1].name
-        key = self.config.metric.removeprefix("val/")
-
-        def on_epoch(
-            phase: str, epoch: int, global_epoch: int, metrics: Mapping[str, float]
-        ) -> None:
-            if phase == last and self.config.metric in metrics:
-                ctx.report(epoch, metrics[self.config.metric])
-
         with tempfile.TemporaryDirectory(prefix="pernn-trial-") as tmp:
             summary = train_seed(
                 model,
@@ -112,11 +95,6 @@ class SteeringCaseStudy(CaseStudy):
                 ctx.seed,
                 Path(tmp),
                 ctx.run,
-                callbacks=[on_epoch],
+                callbacks=[self.pruning_callback(ctx, last)],
             )
-        if key not in summary["val"]:
-            raise KeyError(
-                f"objective {self.config.metric!r} is not a validation metric of {model}; "
-                f"have {sorted(summary['val'])}"
-            )
-        return float(summary["val"][key])
+        return self.objective_value(model, summary)

@@ -14,8 +14,8 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
+from pernn.overrides import apply_overrides
 from pernn.tune.casestudy import CaseStudy, TrialContext
-from pernn.tune.overrides import apply_overrides
 
 PENALTY = {"good": 0.0, "bad": 3.0}
 

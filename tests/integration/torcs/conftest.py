@@ -6,14 +6,30 @@ from __future__ import annotations
 import os
 import shutil
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from pernn.config import PROJECT_ROOT
 from pernn.errors import SimulatorError
+from pernn.torcs.bridge import RUNS_ENV
 from pernn.torcs.config import TorcsConfig, load_torcs_config
 from pernn.torcs.install import check_installed
+
+
+@pytest.fixture(scope="session", autouse=True)
+def session_runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """This test session's own folder for run folders (``PERNN_TORCS_RUNS``): a pipeline
+    running beside the tests keeps its simulators and run folders untouched."""
+    runs = tmp_path_factory.mktemp("torcs-runs")
+    old = os.environ.get(RUNS_ENV)
+    os.environ[RUNS_ENV] = str(runs)
+    yield runs
+    if old is None:
+        os.environ.pop(RUNS_ENV, None)
+    else:
+        os.environ[RUNS_ENV] = old
 
 
 @pytest.fixture(scope="session")
@@ -29,7 +45,8 @@ def torcs_cfg() -> TorcsConfig:
 
 
 def torcs_processes(local_dir: Path) -> list[tuple[int, str]]:
-    """torcs-bin processes started from this checkout, or unreaped children of this process."""
+    """torcs-bin processes whose command line names ``local_dir`` (pass this session's runs
+    folder to see only the tests' simulators), or unreaped children of this process."""
     found = []
     me = os.getpid()
     for entry in Path("/proc").iterdir():
@@ -59,13 +76,13 @@ def wait_gone(local_dir: Path, timeout: float = 3.0) -> list[tuple[int, str]]:
 
 
 @pytest.fixture(autouse=True)
-def no_orphans(torcs_cfg: TorcsConfig):
-    """After every TORCS test: no simulator process may be left behind (and the run folders
-    kept for failed episodes are tidied away)."""
-    runs = torcs_cfg.local_dir / "runs"
+def no_orphans(torcs_cfg: TorcsConfig, session_runs: Path):
+    """After every TORCS test: no simulator process of this session may be left behind (and
+    the run folders kept for failed episodes are tidied away)."""
+    runs = session_runs
     before = set(runs.iterdir()) if runs.exists() else set()
     yield
-    left = wait_gone(torcs_cfg.local_dir)
+    left = wait_gone(runs)
     for path in (set(runs.iterdir()) if runs.exists() else set()) - before:
         shutil.rmtree(path, ignore_errors=True)
     assert not left, f"simulator processes left behind: {left}"

@@ -42,6 +42,14 @@ def test_seeds_nest_under_one_parent_with_tags_params_metrics_and_model(
     assert child.data.params["seed"] in ("0", "1")
     assert child.data.params["model.net.encoder.layer"] == "skip"
     assert child.data.metrics["val/nee_next_mae"] > 0 and child.data.metrics["parameters"] > 0
+    # the parent carries the model's configuration, not only tags
+    assert parent.data.params["model.net.encoder.layer"] == "skip"
+    assert parent.data.params["seed"] == "per run"
+    # the input data as an MLflow dataset: the data version is its digest
+    (dataset,) = child.inputs.dataset_inputs
+    assert dataset.dataset.digest == tags["data_version"]
+    assert dataset.dataset.name.endswith("train+val")
+    assert {t.key: t.value for t in dataset.tags}["mlflow.data.context"] == "training"
     history = client.get_metric_history(child.info.run_id, "train/loss")
     assert len(history) >= 2  # one point per epoch
     assert [m.step for m in history] == list(range(len(history)))

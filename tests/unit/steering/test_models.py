@@ -18,8 +18,8 @@ from pernn.steering import config as scfg
 from pernn.steering.data import VARIABLES, physics_label
 from pernn.steering.policy import NetSteer, NumpyNet, export
 from pernn.steering.stages import resolve_physics
-from pernn.steering.train import zero_output_layer
 from pernn.torcs.policies import Observation
+from pernn.train.runs import zero_output_layer
 
 PARAMS = load_params()
 ENTRIES = scfg.load_models(PARAMS)

@@ -7,15 +7,15 @@ import pytest
 from pernn.config import from_dict, load_params
 from pernn.errors import ConfigError
 from pernn.nee import config as nc
-from pernn.tune.casestudy import load_case_study
-from pernn.tune.config import ExecutionConfig, ParamSpec, resolve_storage
-from pernn.tune.overrides import (
+from pernn.overrides import (
     TunedFile,
     apply_overrides,
     read_tuned,
     tuned_choice,
     write_tuned,
 )
+from pernn.tune.casestudy import load_case_study
+from pernn.tune.config import ExecutionConfig, ParamSpec, resolve_storage
 from pernn.tune.space import resolve_space
 
 

@@ -13,10 +13,10 @@ import pytest
 from pernn import io
 from pernn.config import load_params
 from pernn.nn.checkpoint import load_model
+from pernn.overrides import read_tuned
 from pernn.steering import config as scfg
 from pernn.steering import stages
 from pernn.tune.casestudy import load_case_study
-from pernn.tune.overrides import read_tuned
 from pernn.tune.space import layer_widths
 from pernn.tune.study import tune
 from tests.unit.steering.conftest import ingest_fixtures

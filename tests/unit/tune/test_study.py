@@ -11,8 +11,8 @@ import pytest
 from pernn import io
 from pernn.nee import stages
 from pernn.nn.checkpoint import load_model
+from pernn.overrides import read_tuned
 from pernn.tune.casestudy import load_case_study
-from pernn.tune.overrides import read_tuned
 from pernn.tune.study import tune
 from tests.unit.tune.conftest import make_tune_params, tracking_on
 
