@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+AUTHORS_MMD_GAMMA = 1.0  # the authors' compute_mmd: RBF gamma on raw values
 
 
 def _pair(y: ArrayLike, p: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -124,7 +125,7 @@ def mmd(
         yy, pp = (yy - mu) / sd, (pp - mu) / sd
         gamma = 0.5
     else:
-        gamma = 1.0
+        gamma = AUTHORS_MMD_GAMMA
     m2 = _mean_rbf(yy, yy, gamma) + _mean_rbf(pp, pp, gamma) - 2.0 * _mean_rbf(yy, pp, gamma)
     return float(np.sqrt(max(m2, 0.0)))
 

@@ -21,6 +21,15 @@ from pernn import io
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+# the paper this project rebuilds: "<this> for Digital Twin Models" (README)
+PAPER_SHORT_TITLE = "Physics Encoded Blocks in Residual Neural Network Architectures"
+
+
+def paper_source(table: str) -> str:
+    """How a report names where the paper's values come from: the table of the paper the project
+    reimplements, by a short form of its title (``paper_source("Table 3")``)."""
+    return f"{table} of the PERNN paper (*{PAPER_SHORT_TITLE}…*), as published"
+
 
 def fmt(value: float | None, digits: int = 3) -> str:
     """Significant-digit formatting that keeps small metrics readable (3.1e-05, 0.0521, 871)."""

@@ -34,7 +34,8 @@ pytestmark = pytest.mark.slow
 GC_PER_HALFHOUR = 1800.0 * 12.011e-6  # (µmol m-2 s-1) -> g C m-2 per half hour
 
 # year: GPP_DT sum, Reco_DT sum (g C m-2), windows, median alpha, beta, k, R_ref, E0 (day)
-# REddyProc 1.3.3 sGLFluxPartition, ../shared/notes/flux-data.md
+# REddyProc 1.3.3 sGLFluxPartition: ../shared/notes/flux-data.md, section "Reference daytime
+# partitioning of US-Tw3", columns GPP_DT sum, Reco_DT sum, windows and the window medians
 REDDYPROC = {
     2013: (1616, 1371, 93, 0.0724, 34.7, 0.0116, 6.32, 113.0),
     2014: (2428, 2022, 143, 0.0727, 35.2, 0.0129, 4.93, 126.8),

@@ -1,7 +1,9 @@
 """Parity of the nighttime partitioning with REddyProc on the real US-Tw3 file (slow: fetches it).
 
-Reference numbers: REddyProc 1.3.3 ``sMRFluxPartition`` per calendar year, from the project's
-flux-data notes (E0, median R_ref at 15 °C, mean Reco), with the input prepared as here: NEE =
+Reference numbers: REddyProc 1.3.3 ``sMRFluxPartition`` per calendar year, from
+``../shared/notes/flux-data.md``, section "Reference partitioning of US-Tw3 (for a parity test)",
+columns "E0 REddyProc (K)", "median R_ref 15 °C REddyProc" and "mean Reco REddyProc", with the
+input prepared as here: NEE =
 FC with FC_SSITC_TEST == 2 missing, Rg = SW_IN with negatives set to 0, Tair = TA, no despiking,
 no u* filter, each year alone. Half-hourly references: REddyProc's own partitioning functions run
 under R (fixture ``partition_us-tw3_reddyproc_rref.csv``, see docs/partitioning.md) and the
@@ -28,7 +30,8 @@ pytestmark = pytest.mark.slow
 SITE_ID = "US-Tw3"
 FIXTURE = PROJECT_ROOT / "tests" / "fixtures" / "flux" / "partition_us-tw3_reddyproc_rref.csv"
 
-# year: (E0 K, median R_ref at 15 degC, mean Reco), REddyProc 1.3.3
+# year: (E0 K, median R_ref at 15 degC, mean Reco), REddyProc 1.3.3 sMRFluxPartition:
+# ../shared/notes/flux-data.md, "Reference partitioning of US-Tw3 (for a parity test)"
 REDDYPROC = {
     2013: (103.5, 6.33, 5.48),
     2014: (107.4, 5.02, 5.18),

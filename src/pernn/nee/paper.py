@@ -3,11 +3,26 @@
 Values as published: MMD, Wasserstein, KL, MAE and R2 of NEE_{t+1}; MAE of E0 (K), rb, dT and
 dNEE. The authors' derivatives were per *minute* (divided by ``TimeDiff.dt.components.minutes``,
 see ``notes/authors-code.md`` §2.1), ours are per hour: :data:`PER_MINUTE` marks the columns
-whose paper values are multiplied by 60 before comparison. Their MMD and KL use the definitions
-reproduced by ``metrics.mmd(variant="authors")`` and ``metrics.kl_divergence(variant="authors")``.
+whose paper values are multiplied by :data:`MINUTES_PER_HOUR` before comparison. Their MMD and
+KL use the definitions reproduced by ``metrics.mmd(variant="authors")`` and
+``metrics.kl_divergence(variant="authors")``.
+
+What the rows are (``notes/authors-code.md`` §2.3, §2.4 and §3.20, from the run configs in the
+authors' repository saadzia10/Physics-Encoded-ResNet): single runs; only PERNN was run over
+seeds, and the paper's PERNN row is the best single run (``PERNN_best``: MAE 0.866), better
+than each seeded one. :data:`ROWS` says so in the reports.
 """
 
 from __future__ import annotations
+
+TABLE = "Table 3"
+SITE = "a UK fen, 2012–2019"  # the paper's data, not available here (notes/flux-data.md)
+ROWS = (
+    "single training runs, not means over seeds (the authors ran only PERNN over seeds; the "
+    "paper's PERNN row is their best single run, `PERNN_best` in their repository, better than "
+    "each of their seeded PERNN runs)"
+)
+MINUTES_PER_HOUR = 60.0
 
 COLUMNS = (
     "mmd",
@@ -40,5 +55,5 @@ def table3() -> dict[str, dict[str, float]]:
     for model, values in _ROWS.items():
         for col, v in zip(COLUMNS, values, strict=True):
             if v is not None:
-                out[col][model] = v * 60.0 if col in PER_MINUTE else v
+                out[col][model] = v * MINUTES_PER_HOUR if col in PER_MINUTE else v
     return out

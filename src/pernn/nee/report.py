@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 from pernn import io
+from pernn.metrics import AUTHORS_MMD_GAMMA
 from pernn.nee import paper
 from pernn.report import (
     Column,
@@ -28,6 +29,7 @@ from pernn.report import (
     configuration_table,
     fmt,
     fmt_mean_sd,
+    paper_source,
     save_figure,
     write_markdown,
 )
@@ -184,7 +186,13 @@ def table3(inp: Inputs, cfg: ReportNeeConfig, authors_metrics: bool = True) -> T
         rows.append((m, inp.summaries[m]))
     if "persistence" in inp.reference:
         rows.append(("persistence", _single(inp.reference["persistence"])))
-    table = Table(cols, rows, config=config_labels(inp, cfg))
+    caption = f"{paper_caption(inp)}."
+    if not authors_metrics:
+        caption = (
+            f"{paper_caption(inp, full=False)}. The paper's MMD and KL are the authors' "
+            "definitions, so their Δ here compares two definitions."
+        )
+    table = Table(cols, rows, caption=caption, config=config_labels(inp, cfg))
     table.rows = [(name(n, cfg), s) for n, s in rows]
     for c in cols:  # paper values keyed by display name
         c.paper = {name(k, cfg): v for k, v in c.paper.items()}
@@ -208,7 +216,22 @@ def table3_intermediates(inp: Inputs, cfg: ReportNeeConfig) -> Table:
     ]
     for c in cols:
         c.paper = {name(k, cfg): v for k, v in c.paper.items()}
-    return Table(cols, rows, config=config_labels(inp, cfg))
+    caption = (
+        f"{paper_caption(inp, full=False)}. The paper's derivative MAEs were per minute; "
+        f"shown ×{paper.MINUTES_PER_HOUR:g} (per hour)."
+    )
+    return Table(cols, rows, caption=caption, config=config_labels(inp, cfg))
+
+
+def paper_caption(inp: Inputs, full: bool = True) -> str:
+    """Where a table's ``paper`` columns come from and what they are, beside what ours are
+    (``full``: with what the paper's rows are; else a pointer to the first table)."""
+    n = len(inp.seeds)
+    rows = f": {paper.ROWS}" if full else " (single runs: see the note under Table 3)"
+    return (
+        f"Ours: mean ± sd over {n} seed{'s' if n != 1 else ''}. `paper`: "
+        f"{paper_source(paper.TABLE)}, on the paper's own site{rows}"
+    )
 
 
 def score_frame(inp: Inputs, part: str = "summary") -> pd.DataFrame:
@@ -581,6 +604,13 @@ def gap_mae_sections(inp: Inputs, cfg: ReportNeeConfig, tables_dir: Path) -> lis
     return parts
 
 
+def days_span(days: float | None) -> str:
+    """``evaluate_nee.calibration_days`` in words: 7 -> ``the week``, 10 -> ``the 10 days``."""
+    if days is None:
+        return "the – days"
+    return "the week" if float(days) == 7.0 else f"the {float(days):g} days"
+
+
 def write_report(
     inp: Inputs,
     cfg: ReportNeeConfig,
@@ -607,6 +637,7 @@ def write_report(
     io.write_csv(configs, tables_dir / "configurations.csv", index=False)
     n_tuned = sum(inp.config_label(m) == "tuned" for m in inp.summaries)
     n = len(inp.seeds)
+    span = days_span(context.get("calibration_days"))
     parts = [
         "# Night-time NEE: physics-encoded networks vs ablations and baselines\n",
         f"Site {context.get('site')}, test period {context.get('test_period')}, "
@@ -615,9 +646,9 @@ def write_report(
         f"Configurations: {n_tuned} of {len(inp.summaries)} models at their tuned configuration "
         "(column `config`; see Configurations below).\n",
         "## Table 3: one-step prediction of NEE_t+1 on the test split\n",
-        "Same metric definitions as the paper (MMD with γ = 1 on raw values, KL over the "
-        "observations' range with out-of-range predictions dropped); Δ = ours − paper. "
-        "The paper's site (a UK fen, 2012–2019) is not available; ours is "
+        f"Same metric definitions as the paper (MMD with γ = {AUTHORS_MMD_GAMMA:g} on raw "
+        "values, KL over the observations' range with out-of-range predictions dropped); "
+        f"Δ = ours − paper. The paper's site ({paper.SITE}) is not available; ours is "
         f"{context.get('site')}, so the Δ columns compare magnitudes, not a replication on the "
         "same data. Best value in bold.\n",
         t3.markdown(),
@@ -625,7 +656,6 @@ def write_report(
         "of one observed sd; KL with smoothed histograms over both samples' range):\n",
         t3_ours.markdown(),
         "\n### Intermediate variables (test split, against the partitioning labels)\n",
-        "Paper derivative MAEs were per minute and are shown ×60 (per hour).\n",
         t3i.markdown(),
         "\n## Real gap-filling (no observed NEE inside the gap)\n",
         "Artificial gaps of each length, in "
@@ -640,10 +670,10 @@ def write_report(
         "scores only the points every filler predicts itself. Values are the mean over "
         "placements (of the mean over seeds) ± the sd over placements. Each network's fill "
         "variant (roll-out of the one-step model; its Lloyd-Taylor Reco alone, 'driver-only'; "
-        "or that Reco rescaled by observed/modelled night NEE over the week before and after the "
+        f"or that Reco rescaled by observed/modelled night NEE over {span} before and after the "
         "gap, 'calibrated') is chosen per gap length on the **validation** gaps, then scored on "
         "the test gaps. Rivals without a network: the physics alone (Lloyd-Taylor with the yearly "
-        "E0 and rb fitted on the observed nights of the week before and the week after the gap, "
+        f"E0 and rb fitted on the observed nights of {span} before and {span} after the gap, "
         "interpolated across it) and the calibration alone (the networks' calibration step "
         "applied to Lloyd-Taylor with the yearly E0 and the training mean rb). † the "
         "partitioning was fitted on all data, gaps included: a reference, not a gap-filler.\n",

@@ -403,6 +403,7 @@ def run_report(
     params = params or load_params()
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
     train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
+    ev_cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
     cfg = from_dict(report.ReportNeeConfig, params.get("report_nee", {}), where="report_nee")
     inp = report.load_inputs(train_cfg.models, metrics_root, gaps_path)
     table = read_model_table(data_cfg)
@@ -412,6 +413,7 @@ def run_report(
         "test_period": f"{test.min():%Y-%m-%d} to {test.max():%Y-%m-%d}" if len(test) else "–",
         "data_version": data_version(data_cfg),
         "git_commit": git_commit(),
+        "calibration_days": ev_cfg.calibration_days,  # the gap paragraph's "the week"
     }
     figs = report.figures(inp, cfg, results_root, models_root, gaps_path, out_dir)
     text = report.write_report(inp, cfg, figs, out_md, out_dir, context)

@@ -60,7 +60,10 @@ def episode_jerk(
     return jerk(steer_rad, dt)
 
 
-def authors_jerk(steer_cmds: Sequence[ArrayLike], dt: float = 0.1) -> float:
+AUTHORS_JERK_DT_S = 0.1  # the authors' Analysis-Extended.ipynb (the real tick is ~0.02 s)
+
+
+def authors_jerk(steer_cmds: Sequence[ArrayLike], dt: float = AUTHORS_JERK_DT_S) -> float:
     """The authors' jerk: the *signed* mean of ``Δ³ steer / dt³`` over every episode's
     normalised command concatenated (so it also differences across episode boundaries)."""
     s = np.concatenate([_arr(x) for x in steer_cmds]) if steer_cmds else np.zeros(0)

@@ -10,6 +10,16 @@ configurations reproduce (FCNN layer lists without the paper's 4-unit layer).
 
 from __future__ import annotations
 
+TABLE = "Table 2"
+# What the values are (notes/authors-code.md §1.8-1.10): each architecture is one trained model
+# driven by the authors' harness on their own live-test tracks; the distances and jerks
+# reproduce from their committed logs; their notebooks scored the test MAE on different row sets.
+ROWS = (
+    "one trained model per architecture, not a mean over seeds; distance = the authors' mean "
+    "over their live-test log files of the largest `distRaced`, off-track driving included; "
+    "test MAE as published (the authors' notebooks scored the models on different sets of rows)"
+)
+
 TABLE2: dict[str, dict[str, float]] = {
     "fcnn_small": {"mae": 0.0287, "distance_m": 1157.0, "jerk": 0.0014},
     "fcnn_medium": {"mae": 0.024, "distance_m": 2762.0, "jerk": 0.008},

@@ -88,6 +88,7 @@ def test_live_jobs_in_worker_processes_give_per_episode_metrics(trained, torcs_c
     import dataclasses
 
     cfg = dataclasses.replace(cfg, max_distance_m=120.0, workers=2)
+    # 0.366519 rad: car1-trb1's steer lock, 21 deg (car1-trb1.xml)
     h = Harness(cfg, torcs_cfg, MetricsConfig(), 0.05, 0.366519, SCR_TRACK_ANGLES_DEG)
     jobs = [LiveJob("pernn", 0, "g-track-1", s) for s in ("empty", "traffic")]
     episodes, traces, speed = run_jobs(jobs, lambda j: NetSteer(twin, feats), h, progress=False)

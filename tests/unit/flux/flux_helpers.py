@@ -21,6 +21,9 @@ REDDYPROC_CR = FIXTURES / "US-Tw3_reddyproc_cr.txt"
 FLUXNET = FIXTURES / "FLX_US-Tw3_FLUXNET2015_FULLSET_HH_slice.csv"
 GENERIC = FIXTURES / "US-Tw3_generic.csv"
 
+# Site metadata as in params.yaml. US-Tw3: the AmeriFlux site record quoted in
+# ../shared/notes/flux-data.md, section 1, "Site" (lat 38.1159, lon -121.6467, elevation -9 m,
+# UTC-8); FR-Hes: params.yaml's values (the notes give about 48.67 N, 7.06 E).
 US_META = {"latitude": 38.1159, "longitude": -121.6467, "utc_offset_hours": -8, "elevation_m": -9}
 FR_META = {"latitude": 48.6742, "longitude": 7.0647, "utc_offset_hours": 1, "elevation_m": 300}
 GENERIC_COLUMNS = {

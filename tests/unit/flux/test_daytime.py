@@ -67,7 +67,9 @@ def test_no_vpd_above_vpd0_means_k_not_fitted() -> None:
     low = dt.WindowData(w.nee, w.sd, w.rg, np.minimum(w.vpd, 9.0), w.t_k)
     fit = dt.fit_lrc_window(low, 150.0, 3.0, math.nan)
     assert fit.ok and fit.vpd_fixed
-    assert fit.theta[dt.K] == 0.05  # REddyProc keeps the prior k when it is not fitted
+    # 0.05 hPa-1: REddyProc 1.3.3's prior k (partGLControl defaults, DaytimeConfig.prior_k);
+    # REddyProc keeps the prior k when it is not fitted
+    assert fit.theta[dt.K] == 0.05
 
 
 def test_negative_k_falls_back_to_k_zero() -> None:
@@ -80,7 +82,8 @@ def test_negative_k_falls_back_to_k_zero() -> None:
 
 def test_large_alpha_falls_back_to_previous_alpha() -> None:
     th = TRUE.copy()
-    th[dt.ALPHA] = 0.3  # above REddyProc's 0.22: refit with the previous window's alpha
+    th[dt.ALPHA] = 0.3  # above REddyProc 1.3.3's 0.22 (DaytimeConfig.alpha_max): refit with the
+    # previous window's alpha
     fit = dt.fit_lrc_window(_window(th), 150.0, 3.0, last_alpha=0.2)
     assert fit.ok and fit.alpha_fixed and fit.fallback == "alpha_fixed"
     assert fit.theta[dt.ALPHA] == 0.2

@@ -13,6 +13,8 @@ from pernn.schema import LLOYD_TAYLOR_T0_K, LLOYD_TAYLOR_TREF_K, ZERO_CELSIUS_K
 
 
 def test_constants_are_reddyproc_kelvin() -> None:
+    # Lloyd & Taylor (1994) as REddyProc's fLloydTaylor (and the paper): Tref 15 degC,
+    # T0 -46.02 degC (docs/partitioning.md; notes/authors-code.md §3 item 12)
     tref_c = LLOYD_TAYLOR_TREF_K - ZERO_CELSIUS_K
     t0_c = LLOYD_TAYLOR_T0_K - ZERO_CELSIUS_K
     assert tref_c == pytest.approx(15.0, abs=1e-12)
@@ -31,7 +33,8 @@ def test_respiration_value_by_hand() -> None:
     expected = 2.0 * math.exp(200.0 * (1.0 / 61.02 - 1.0 / 71.02))
     assert lt.respiration(2.0, 200.0, 25.0 + ZERO_CELSIUS_K) == pytest.approx(expected, rel=1e-12)
     assert expected == pytest.approx(3.17290, rel=1e-5)
-    # the authors' code used T0 = +46.02 with T in degC: a very different (and singular) curve
+    # the authors' code used T0 = +46.02 and Tref = 10 with T in degC (notes/authors-code.md
+    # §2.2): a very different (and singular) curve
     authors = 2.0 * math.exp(200.0 * (1.0 / (10 - 46.02) - 1.0 / (25.0 - 46.02)))
     assert abs(authors - expected) > 1.0
 

@@ -113,7 +113,8 @@ def test_output_columns_flags_and_window_table(result: part.PartitionResult) -> 
     rb_windows = result.windows[result.windows["kind"] == "rb"]
     assert n_anchor == int((rb_windows["status"] == "ok").sum())
     e0_windows = result.windows[result.windows["kind"] == "e0"]
-    # REddyProc: window middles 8, 13, ..., <= 365 -> 72 windows; rb: 4, 8, ..., 364 -> 91
+    # REddyProc 1.3.3 sMRFluxPartition's window grid (docs/partitioning.md): window middles
+    # 8, 13, ..., <= 365 -> 72 windows; rb: 4, 8, ..., 364 -> 91
     assert len(e0_windows) == 72 and len(rb_windows) == 91
     assert int(e0_windows["used"].sum()) == 3
     used = e0_windows[e0_windows["used"]]

@@ -45,7 +45,7 @@ def test_tables_mark_tuned_and_default_rows(tmp_path):
     csv = pd.read_csv(tmp_path / "t3.csv")
     row = csv[csv["model"] == "PERNN"].iloc[0]
     assert row["config"] == "tuned"
-    assert math.isclose(row["test/mae_diff"], 0.6 - 0.866)
+    assert math.isclose(row["test/mae_diff"], 0.6 - 0.866)  # 0.866: paper Table 3, PERNN MAE
     tex = (tmp_path / "t3.tex").read_text()
     assert "PERNN & tuned & " in tex and "$\\Delta$" in tex and "-0.266" in tex
     assert "| PERNN (Reco, driver-only) |" not in report.gap_table(inp, cfg).markdown()

@@ -228,6 +228,7 @@ def test_report_has_every_row_and_the_paper_beside_ours(trained):
     assert "models on meteorology only" in text and "models on the paper's drivers" in text
     table3_rows = text.split("## Table 3")[1].split("###")[0]
     assert "PERNN-met" not in table3_rows  # Table 3 is the paper's driver set only
+    # 0.866: the paper's Table 3, PERNN MAE (pernn.nee.paper; the authors' best single run)
     assert "| 0.866 |" in text  # the paper's PERNN MAE sits beside ours
     for f in (
         "table3.md",

@@ -32,6 +32,8 @@ def test_lloyd_taylor_reference_values_in_kelvin():
     t_ref = torch.tensor([[LLOYD_TAYLOR_TREF_K]], dtype=torch.float64)
     assert float(block.reco(e0, rb, t_ref)) == pytest.approx(4.0, rel=1e-12)  # R(Tref) == rb
     t = torch.tensor([[273.15 + 25.0]], dtype=torch.float64)
+    # Lloyd & Taylor (1994) as REddyProc's fLloydTaylor and the paper: Tref = 15 degC = 288.15 K,
+    # T0 = -46.02 degC = 227.13 K (docs/partitioning.md; notes/authors-code.md §3 item 12)
     expected = 4.0 * math.exp(120.0 * (1 / (288.15 - 227.13) - 1 / (298.15 - 227.13)))
     assert float(block.reco(e0, rb, t)) == pytest.approx(expected, rel=1e-12)
     assert float(block.t0) == pytest.approx(LLOYD_TAYLOR_T0_K)
@@ -39,7 +41,8 @@ def test_lloyd_taylor_reference_values_in_kelvin():
 
 def test_authors_compat_reproduces_their_sign_error():
     block = LloydTaylorTendency(authors_compat=True).double()
-    # their code: T in degC, (T - 46.02) and Tref = 10 degC
+    # their code: T in degC, (T - 46.02) and Tref = 10 degC (climate/models/*.py in the authors'
+    # repository, notes/authors-code.md §2.2)
     e0, rb, t_c = 100.0, 2.0, 12.0
     expected = rb * math.exp(e0 * (1 / (10 - 46.02) - 1 / (t_c - 46.02)))
     got = block.reco(
@@ -49,6 +52,7 @@ def test_authors_compat_reproduces_their_sign_error():
 
 
 def test_pure_pursuit_geometry_and_sign():
+    # 0.366519 rad = 21 deg: car1-trb1's steer lock (the authors' MAX_STEERING_ANGLE_DEG = 21)
     pp = PurePursuit(wheelbase_m=2.5, steer_lock_rad=0.366519, saturation="none").double()
     theta = torch.tensor([[0.0], [0.1], [-0.1]], dtype=torch.float64)
     look = torch.tensor([[30.0], [30.0], [30.0]], dtype=torch.float64)

@@ -25,6 +25,8 @@ PARAMS = load_params()
 ENTRIES = scfg.load_models(PARAMS)
 PHYSICS, CAR = resolve_physics(PARAMS)
 FEATURES = sc.expand_features(scfg.load("split_steering", scfg.SplitConfig, PARAMS).features)
+# The paper's parameter counts (its text; pernn.steering.paper.PARAMETERS); the FCNN layer lists
+# are the paper's without its 4-unit layer, as the authors' saved models (docs/steering.md, Models)
 EXPECTED = {
     "fcnn_small": 6977,  # [64, 32, 16, 8, 1] on 65 inputs
     "fcnn_medium": 60801,  # [256, 128, 64, 32, 16, 8, 1]
@@ -58,6 +60,8 @@ def batch(n: int = 4, seed: int = 0) -> dict[str, torch.Tensor]:
 def test_the_configured_models_are_the_papers():
     assert set(ENTRIES) >= set(EXPECTED)
     assert len(FEATURES) == 65
+    # TORCS car1-trb1.xml: Front Axle/xpos - Rear Axle/xpos = 1.22 - (-1.42) m; Steer/steer lock
+    # 21 deg = 0.366519 rad (the authors' MAX_STEERING_ANGLE_DEG, notes/authors-code.md §1.6)
     assert CAR["car"] == "car1-trb1" and CAR["wheelbase_m"] == pytest.approx(2.64)
     assert PHYSICS["pure_pursuit"]["steer_lock_rad"] == pytest.approx(0.366519, abs=1e-6)
 

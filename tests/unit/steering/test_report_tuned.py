@@ -30,7 +30,7 @@ def _inputs() -> report.Inputs:
         models=models,
         summaries=dict.fromkeys([*models, report.EXPERT], stats),
         per_seed={},
-        parameters={"penn": 2794, "pernn": 5611},
+        parameters={"penn": 2794, "pernn": 5611},  # the paper's counts (pernn.steering.paper)
         n_tracks={"penn": 6, "pernn": 6},
         episodes=pd.DataFrame(),
         split={},
@@ -38,6 +38,7 @@ def _inputs() -> report.Inputs:
         live_speed={},
         test_mae_per_track={},
         configs=configs,
+        expert="berniw 3",
     )
 
 
