@@ -53,6 +53,7 @@ stages:
       deps:
         - pipelines/validate_flux.py
         - src/pernn/flux/validate.py
+        - src/pernn/checks.py
         - data/interim/flux/${key}/ingested.parquet
       params:
         - flux_sites.${key}.meta
@@ -237,7 +238,7 @@ stages:
     deps:
       - pipelines/validate_torcs.py
       - src/pernn/steering/validate.py
-      - src/pernn/flux/validate.py
+      - src/pernn/checks.py
       - data/interim/torcs/ingested.parquet
     params:
       - validate_torcs
@@ -440,6 +441,91 @@ stages:
       - metrics/steering/eval/expert.json:
           cache: false
 
+
+  dagger_steering:                # DAgger rounds per model (on-policy data, training tracks only)
+    foreach: ${dagger_steering.models}
+    do:
+      cmd: >-
+        ${python} pipelines/dagger_steering.py --model ${item} --data data/processed/steering
+        --split metrics/steering/data/split.json --out models/steering_dagger/${item}
+        --rounds-data data/interim/steering_dagger/${item}
+        --metrics metrics/steering/dagger/${item}.json
+        --config params/resolved/steering/${item}.yaml
+      deps:
+        - pipelines/dagger_steering.py
+        - src/pernn/steering/dagger.py
+        - src/pernn/steering/stages.py
+        - src/pernn/steering/train.py
+        - src/pernn/steering/data.py
+        - src/pernn/steering/features.py
+        - src/pernn/steering/clean.py
+        - src/pernn/steering/policy.py
+        - src/pernn/steering/live.py
+        - src/pernn/steering/control.py
+        - src/pernn/steering/config.py
+        - src/pernn/torcs/episode.py
+        - src/pernn/torcs/bridge.py
+        - src/pernn/nn
+        - src/pernn/train
+        - torcs/robot
+        - data/processed/steering/train.parquet
+        - data/processed/steering/val.parquet
+        - metrics/steering/data/split.json
+        - params/resolved/steering/${item}.yaml
+      params:
+        - dagger_steering
+        - train_steering.use_tuned
+        - evaluate_steering
+        - steering_metrics
+        - clean_torcs
+        - torcs.sensors
+        - torcs.termination
+        - torcs.expert
+        - torcs.grid
+      outs:
+        - models/steering_dagger/${item}
+        - data/interim/steering_dagger/${item}
+      metrics:
+        - metrics/steering/dagger/${item}.json:
+            cache: false
+
+  evaluate_steering_dagger:       # the DAgger policies through the same live evaluation
+    foreach: ${dagger_steering.models}
+    do:
+      cmd: >-
+        ${python} pipelines/evaluate_steering.py --model ${item}
+        --split metrics/steering/data/split.json --models models/steering_dagger/${item}
+        --data data/processed/steering --train-metrics metrics/steering/dagger/${item}.json
+        --out results/steering_dagger/${item} --metrics metrics/steering/eval_dagger/${item}.json
+      deps:
+        - pipelines/evaluate_steering.py
+        - src/pernn/steering/live.py
+        - src/pernn/steering/evaluate.py
+        - src/pernn/steering/control.py
+        - src/pernn/steering/policy.py
+        - src/pernn/steering/metrics.py
+        - src/pernn/torcs/episode.py
+        - src/pernn/torcs/bridge.py
+        - torcs/robot
+        - models/steering_dagger/${item}
+        - metrics/steering/dagger/${item}.json
+        - data/processed/steering/test.parquet
+        - metrics/steering/data/split.json
+      params:
+        - evaluate_steering
+        - steering_metrics
+        - steering_physics
+        - torcs.car
+        - torcs.sensors
+        - torcs.termination
+        - torcs.expert
+        - torcs.grid
+      outs:
+        - results/steering_dagger/${item}
+      metrics:
+        - metrics/steering/eval_dagger/${item}.json:
+            cache: false
+
   report_steering:
     cmd: >-
       ${python} pipelines/report_steering.py --metrics metrics/steering --results results/steering
@@ -450,14 +536,24 @@ stages:
       - src/pernn/steering/report.py
       - src/pernn/steering/paper.py
       - src/pernn/report.py
+      - src/pernn/steering/metrics.py
       - metrics/steering/train
       - metrics/steering/eval
+      - metrics/steering/dagger
+      - metrics/steering/eval_dagger
       - results/steering
+      - results/steering_dagger
       - models/steering
       - metrics/steering/data/split.json
     params:
       - report_steering
       - train_steering.models
+      - train_steering.stride
+      - train_steering.phase2_data
+      - train_steering.seeds
+      - dagger_steering
+      - evaluate_steering
+      - steering_metrics.offtrack_trackpos
     outs:
       - reports/steering.md:
           cache: false
@@ -647,7 +743,9 @@ stages:
       - pipelines/report_nee.py
       - src/pernn/nee/report.py
       - src/pernn/nee/paper.py
+      - src/pernn/nee/stages.py
       - src/pernn/report.py
+      - src/pernn/metrics.py
       - metrics/nee/eval
       - metrics/nee/train
       - metrics/nee/reference.json
@@ -658,6 +756,7 @@ stages:
     params:
       - report_nee
       - train_nee.models
+      - evaluate_nee.calibration_days
     outs:
       - reports/nee.md:
           cache: false

@@ -679,6 +679,18 @@ tune_steering:                    # what the tune_steering@<model> stages search
         {type: layers, width: [16, 1024], depth: [2, 8], shrink: 0.5, targets: [model.net.encoder.hidden]}
       patience: {type: int, low: 4, high: 20, targets: [phase.fit.early_stopping.patience]}
 
+dagger_steering:                  # DAgger (docs/steering.md): on-policy data with the expert's labels
+  models: [fcnn_small, fcnn_medium, fcnn_large, pinn, penn, pernn]
+  rounds: 3                       # round 0: the expert alone in the live harness (the harness
+  beta: [1.0, 0.0, 0.0]           # demonstrations); then the previous round's policy (beta 0)
+  episodes: {empty: 1, traffic: 1}  # per training track and round (traffic: seed + 1000 round + k)
+  max_distance_m: 3000            # per episode, on the model's training tracks only
+  max_ticks_per_round: 60000      # the round's tick budget, split evenly over its episodes
+  stride: 2                       # every 2nd visited tick (25 Hz) goes into the aggregate
+  demonstrations: true            # the racing-pace demonstrations stay in every round's data
+  final_drive: true               # drive the last policy once more: its on-policy figures
+  seed: 0
+
 steering_metrics:                 # definitions shared by split, evaluation and report
   tick_s: 0.02                    # nominal robot tick (TORCS alternates 20 and 22 ms)
   jerk_dt: measured               # measured: the episode's mean tick; nominal: tick_s
@@ -690,7 +702,7 @@ evaluate_steering:                # live driving in real TORCS on every test tra
   scenarios:
     empty: {opponents: [0, 0]}
     traffic: {opponents: [2, 3], opponent_module: berniw, opponent_indices: [4, 5, 6]}
-  max_distance_m: 3000            # an episode ends here at the latest (paper profile: 6000) ...
+  max_distance_m: 6300            # an episode ends here at the latest (> a lap of wheel-2, 6.2 km) ...
   max_time_s: 600                 # ... or after this much race time
   traffic_seed: 0                 # every driver meets the same traffic on a track
   workers: 2                      # simulators in parallel (one per core)

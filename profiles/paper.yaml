@@ -8,5 +8,4 @@ tune_steering.n_trials: 30
 train_steering.seeds: [0, 1, 2, 3, 4]
 train_steering.stride: 2
 train_steering.max_epochs: null
-evaluate_steering.max_distance_m: 6000
 evaluate_steering.test_stride: 1

@@ -41,6 +41,8 @@ def config_show(
 ) -> None:
     """Print the params a stage runs with (its params deps in dvc.yaml, resolved from
     params.yaml) and, for a training stage, the tuned overrides it applies."""
+    from pathlib import Path
+
     import yaml
     from dvc.repo import Repo
 
@@ -64,16 +66,17 @@ def config_show(
     typer.echo(yaml.safe_dump(out, sort_keys=False, width=99).rstrip())
     for dep in stages[stage].deps:
         path = str(dep.def_path)
-        if path.startswith("params/tuned_") and path.endswith(".yaml"):
-            from pathlib import Path
-
-            if Path(path).exists():
-                tuned = read_tuned(path)
-                typer.echo(f"# {path}: tuned={str(tuned.tuned).lower()} {tuned.reason}".rstrip())
-                if tuned.tuned and tuned.overrides:
-                    applies = "applied" if _uses_tuned(params, stage) else "not applied"
-                    typer.echo(f"# overrides ({applies}, use_tuned):")
-                    typer.echo(yaml.safe_dump(tuned.overrides, sort_keys=False).rstrip())
+        if path.startswith("params/resolved/") and Path(path).exists():
+            typer.echo(f"# {path}: the model's resolved configuration (a dependency)")
+            lines = Path(path).read_text(encoding="utf-8").splitlines()
+            typer.echo("\n".join(ln for ln in lines if not ln.startswith("#")))
+        if path.startswith("params/tuned_") and path.endswith(".yaml") and Path(path).exists():
+            tuned = read_tuned(path)
+            typer.echo(f"# {path}: tuned={str(tuned.tuned).lower()} {tuned.reason}".rstrip())
+            if tuned.tuned and tuned.overrides:
+                applies = "applied" if _uses_tuned(params, stage) else "not applied"
+                typer.echo(f"# overrides ({applies}, use_tuned):")
+                typer.echo(yaml.safe_dump(tuned.overrides, sort_keys=False).rstrip())
 
 
 def _uses_tuned(params: dict[str, object], stage: str) -> bool:

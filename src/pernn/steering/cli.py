@@ -91,6 +91,30 @@ def train(
 
 @app.command()
 @stage
+def dagger(
+    model: Annotated[str, typer.Option(help="an entry of params steering_models")],
+) -> None:
+    """DAgger rounds for one model (params dagger_steering) into models/steering_dagger/<model>/:
+    on-policy data on its training tracks, labelled by the hosted expert, retrained per round."""
+    from pernn.steering.stages import run_dagger
+
+    result = run_dagger(
+        None,
+        model,
+        PROCESSED,
+        SPLIT,
+        Path("models/steering_dagger") / model,
+        Path("data/interim/steering_dagger") / model,
+        METRICS / "dagger" / f"{model}.json",
+    )
+    for k, s in result["seeds"].items():
+        for r in s["rounds"]:
+            mae = (r.get("empty") or {}).get("policy_mae", float("nan"))
+            typer.echo(f"{model} seed {k} round {r['round']}: on-policy MAE (empty) {mae:.3f}")
+
+
+@app.command()
+@stage
 def evaluate(
     model: Annotated[str, typer.Option(help="an entry of steering_models, or 'expert'")],
 ) -> None:

@@ -5,11 +5,15 @@ the range finders at ``front_finders_deg`` (the road visible ahead); a PI contro
 ``speedX`` gives ``u = kp e + ki ∫e`` (``e = v* - speedX`` in km/h, the integral clamped for
 anti-windup): ``u > 0`` is throttle, ``u < 0`` brake. Gears follow speed thresholds: up from
 gear ``g`` above ``upshift_kmh[g - 1]``, down below that threshold minus the margin.
+
+Steering functions (``obs -> command``) besides the trained policies: :func:`expert_steer` (the
+hosted expert) and :class:`PursuitSteer` (pure pursuit on the heuristic look-ahead point, no
+learning: a deterministic baseline and test policy).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,6 +21,8 @@ import numpy as np
 
 from pernn.steering import columns as sc
 from pernn.steering.config import ControllerConfig
+from pernn.steering.features import heuristic_labels
+from pernn.steering.policy import PurePursuitNp
 from pernn.torcs.policies import Action, Observation
 
 _SPEED = sc.INDEX[sc.SPEED_X]
@@ -103,6 +109,40 @@ def expert_steer(obs: Observation) -> float:
     """The hosted expert's steering (episodes run with ``expert=True``)."""
     e = obs.expert
     return 0.0 if e is None else float(e.steer)
+
+
+@dataclass
+class PursuitSteer:
+    """Pure pursuit on the heuristic look-ahead point, no learning: the Phase I labels of this
+    tick's range finders (:func:`~pernn.steering.features.heuristic_labels`: the longest finder
+    gives ``theta`` and ``l``) through the models' physics (``PurePursuitNp``, the numpy twin of
+    the pure-pursuit block). Deterministic and picklable."""
+
+    physics: PurePursuitNp
+    track_angles_deg: tuple[float, ...]
+    tie_m: float = 1e-6  # split_steering.label_tie_m
+    last: dict[str, float] = field(default_factory=dict, init=False)
+
+    @classmethod
+    def from_physics(
+        cls, params: Mapping[str, Any], track_angles_deg: tuple[float, ...], tie_m: float = 1e-6
+    ) -> PursuitSteer:
+        """From one resolved ``steering_physics`` entry (numbers, no ``auto``)."""
+        pp = PurePursuitNp(
+            wheelbase=float(params["wheelbase_m"]),
+            steer_lock=float(params["steer_lock_rad"]),
+            sign=float(params.get("sign", -1.0)),
+            saturation=str(params.get("saturation", "clip")),
+            min_lookahead=float(params.get("min_lookahead_m", 1.0)),
+        )
+        return cls(pp, tuple(track_angles_deg), tie_m)
+
+    def __call__(self, obs: Observation) -> float:
+        finders = obs.array[_TRACK0 : _TRACK0 + len(self.track_angles_deg)].reshape(1, -1)
+        theta, lookahead = heuristic_labels(finders, self.track_angles_deg, self.tie_m)
+        cmd = self.physics(theta.astype(np.float32), lookahead.astype(np.float32))
+        self.last = {"theta": float(theta[0]), "lookahead": float(lookahead[0])}
+        return float(cmd[0])
 
 
 def describe(cfg: ControllerConfig) -> dict[str, Any]:

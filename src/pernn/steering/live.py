@@ -10,7 +10,8 @@ when it is damaged or stuck.
 
 Per episode (never across episodes) the trace of applied steering, position and the expert's
 label gives the metrics of :mod:`pernn.steering.metrics`. Episodes run ``workers`` at a time,
-one simulator process each.
+one simulator process each (:func:`run_in_workers`; DAgger's collection,
+:mod:`pernn.steering.dagger`, drives its episodes through the same :func:`live_episode`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -39,6 +40,7 @@ from pernn.steering.control import Driver, SpeedController, SteerFn
 from pernn.torcs.bridge import V_LAPS, V_PREV_APPLIED, V_TIME
 from pernn.torcs.config import TorcsConfig
 from pernn.torcs.episode import EpisodeLog, run_episode
+from pernn.torcs.policies import STOP, Action, Observation
 from pernn.torcs.race import Scenario
 from pernn.torcs.tracks import get_track, track_geometry
 
@@ -54,6 +56,7 @@ class LiveJob:
     seed: int  # model seed (-1 for the expert)
     track: str
     scenario: str  # key of evaluate_steering.scenarios
+    traffic_seed: int | None = None  # the traffic draw; None: evaluate_steering.traffic_seed
 
 
 @cache
@@ -165,8 +168,27 @@ class Harness:
     angles_deg: tuple[float, ...]
 
 
-def drive(job: LiveJob, steer: SteerFn, h: Harness) -> tuple[dict[str, Any], pd.DataFrame]:
-    """One live episode: the job's driver with the shared controller; (metrics row, trace)."""
+class TickLimit:
+    """Wraps a driver: after ``max_ticks`` answered ticks the next observation gets
+    :data:`~pernn.torcs.policies.STOP` (the robot ends the episode as ``stopped``)."""
+
+    def __init__(self, driver: Callable[[Observation], Action], max_ticks: int) -> None:
+        self.driver, self.max_ticks, self.ticks = driver, max_ticks, 0
+
+    def __call__(self, obs: Observation) -> Action:
+        if self.ticks >= self.max_ticks:
+            return STOP
+        self.ticks += 1
+        return self.driver(obs)
+
+
+def live_episode(
+    job: LiveJob, steer: SteerFn, h: Harness, max_ticks: int | None = None
+) -> tuple[EpisodeLog, Recorder]:
+    """One episode of the harness: ``steer`` with the shared controller and gear logic, the
+    expert hosted on the car, the caps of ``h.cfg``; with ``max_ticks`` the driver stops the
+    episode after that many ticks. Returns the log (every tick's values) and the recorder of
+    the steering function's intermediate variables."""
     cfg = h.cfg
     rec = Recorder(steer)
     driver = Driver(rec, SpeedController(cfg.controller, h.angles_deg, h.mcfg.tick_s))
@@ -176,14 +198,20 @@ def drive(job: LiveJob, steer: SteerFn, h: Harness) -> tuple[dict[str, Any], pd.
     )
     ep = run_episode(
         job.track,
-        driver,
+        driver if max_ticks is None else TickLimit(driver, max_ticks),
         scen,
-        seed=cfg.traffic_seed,
+        seed=cfg.traffic_seed if job.traffic_seed is None else job.traffic_seed,
         max_distance=cfg.max_distance_m,
         max_time=cfg.max_time_s,
         expert=True,
         cfg=h.tcfg,
     )
+    return ep, rec
+
+
+def drive(job: LiveJob, steer: SteerFn, h: Harness) -> tuple[dict[str, Any], pd.DataFrame]:
+    """One live episode: the job's driver with the shared controller; (metrics row, trace)."""
+    ep, rec = live_episode(job, steer, h)
     trace = trace_frame(ep, rec)
     row: dict[str, Any] = {
         "driver": job.driver,
@@ -230,6 +258,44 @@ def _pool(workers: int) -> Iterator[Executor]:
                 os.environ[k] = v
 
 
+J = TypeVar("J")
+R = TypeVar("R")
+
+
+def run_in_workers(
+    fn: Callable[[J, SteerFn, Harness], R],
+    jobs: Sequence[J],
+    make_steer: Callable[[J], SteerFn],
+    harness: Harness,
+    progress: bool = True,
+    desc: str = "live",
+    describe: Callable[[R], str] | None = None,
+) -> list[R]:
+    """``fn(job, make_steer(job), h)`` for every job, ``evaluate_steering.workers`` at a time,
+    each in a worker process with its own simulator (``fn`` and the steering functions must
+    pickle); results in job order. ``h`` is ``harness`` with the robot ending an episode at
+    the first off-track tick."""
+    h = dataclasses.replace(
+        harness,
+        tcfg=dataclasses.replace(
+            harness.tcfg,
+            termination=dataclasses.replace(harness.tcfg.termination, offtrack_ticks=1),
+        ),
+    )
+    results: list[R] = []
+    bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress, mininterval=2)
+    if jobs:  # always in worker processes: single-threaded BLAS, the parent's GIL is free
+        with _pool(max(1, min(h.cfg.workers, len(jobs)))) as pool:
+            futures = [pool.submit(fn, job, make_steer(job), h) for job in jobs]
+            for fut in futures:
+                results.append(fut.result())
+                bar.update(1)
+                if describe is not None:
+                    bar.set_postfix_str(describe(results[-1]))
+    bar.close()
+    return results
+
+
 def run_jobs(
     jobs: Sequence[LiveJob],
     make_steer: SteerFactory,
@@ -238,30 +304,15 @@ def run_jobs(
 ) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, float]]:
     """Drive every job (``evaluate_steering.workers`` episodes at a time, each in a worker
     process with its own simulator); (per-episode table, per-tick traces, throughput)."""
-    h = dataclasses.replace(
-        harness,
-        tcfg=dataclasses.replace(
-            harness.tcfg,
-            termination=dataclasses.replace(harness.tcfg.termination, offtrack_ticks=1),
-        ),
-    )
     t0 = time.monotonic()
-    rows: list[dict[str, Any]] = []
-    traces: list[pd.DataFrame] = []
-    bar = tqdm(total=len(jobs), desc="live", unit="ep", disable=not progress, mininterval=2)
 
-    def done(row: dict[str, Any], trace: pd.DataFrame) -> None:
-        rows.append(row)
-        traces.append(trace)
-        bar.update(1)
-        bar.set_postfix_str(f"{row['driver']} {row['track']} {row['distance_m']:.0f} m")
+    def describe(result: tuple[dict[str, Any], pd.DataFrame]) -> str:
+        row = result[0]
+        return f"{row['driver']} {row['track']} {row['distance_m']:.0f} m"
 
-    if jobs:  # always in worker processes: single-threaded BLAS, the parent's GIL is free
-        with _pool(max(1, min(h.cfg.workers, len(jobs)))) as pool:
-            futures = [pool.submit(drive, job, make_steer(job), h) for job in jobs]
-            for fut in futures:
-                done(*fut.result())
-    bar.close()
+    results = run_in_workers(drive, jobs, make_steer, harness, progress, describe=describe)
+    rows = [row for row, _ in results]
+    traces = [trace for _, trace in results]
     wall = time.monotonic() - t0
     episodes = pd.DataFrame(rows)
     failed = episodes[episodes["status"] == "failed"] if len(episodes) else episodes

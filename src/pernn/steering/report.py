@@ -28,6 +28,7 @@ from pernn.report import (
     configuration_frame,
     configuration_table,
     fmt,
+    paper_source,
     save_figure,
     write_markdown,
 )
@@ -45,14 +46,26 @@ DISPLAY = {
     "pinn": "PINN",
     "pernn": "PERNN",
     "penn": "PENN",
-    EXPERT: "Expert (berniw 3)†",
 }
 SCENARIOS = ("empty", "traffic")
 ABOUT_AS_FAR = 0.9  # "about as far": at least this fraction of the other model's mean distance
+FAR_LESS = 0.5  # "far less jerk": below this fraction of each FCNN's
+SHORT_EPISODE_M = 1000.0  # the findings count the episodes that end before this distance
 
 
-def name(key: str, cfg: ReportSteeringConfig) -> str:
-    return cfg.display.get(key, DISPLAY.get(key, key))
+def name(key: str, cfg: ReportSteeringConfig, inp: Inputs | None = None) -> str:
+    """Display name; the expert's row names the driver the expert's evaluation ran
+    (``eval/expert.json`` ``expert``, in ``inp``) unless ``report_steering.display`` names it."""
+    if key in cfg.display:
+        return cfg.display[key]
+    if key == EXPERT:
+        return expert_label(inp.expert if inp is not None else "")
+    return DISPLAY.get(key, key)
+
+
+def expert_label(expert: str) -> str:
+    """``Expert (berniw 3)†`` (``†``: not ranked)."""
+    return f"Expert ({expert or '–'})†"
 
 
 @dataclass
@@ -68,6 +81,8 @@ class Inputs:
     live_speed: dict[str, dict[str, float]]
     test_mae_per_track: dict[str, dict[str, dict[str, float]]]
     configs: dict[str, dict[str, Any]] = field(default_factory=dict)  # model -> train "config"
+    expert: str = ""  # the expert driver, e.g. "berniw 3" (eval/expert.json)
+    train_tracks: dict[str, tuple[str, ...]] = field(default_factory=dict)  # model -> its tracks
 
     def config_label(self, model: str) -> str:
         """``tuned`` when the model was trained at its tuned configuration, else ``default``."""
@@ -75,24 +90,40 @@ class Inputs:
 
 
 def load_inputs(
-    models: Sequence[str], metrics_root: Path, results_root: Path, split_report: Path
+    models: Sequence[str],
+    metrics_root: Path,
+    results_root: Path,
+    split_report: Path,
+    train: str = "train",
+    evaluation: str = "eval",
+    model_results: Path | None = None,
 ) -> Inputs:
+    """Every model's training and evaluation summaries and live episodes, and the expert's.
+    ``train`` / ``evaluation`` name the metrics folders and ``model_results`` the models'
+    results (the DAgger policies: ``dagger``, ``eval_dagger``, ``results/steering_dagger``);
+    the expert is always ``eval/expert.json`` and ``results_root/expert``."""
     summaries, per_seed, params, n_tracks, speed, per_track = {}, {}, {}, {}, {}, {}
     configs: dict[str, dict[str, Any]] = {}
+    train_tracks: dict[str, tuple[str, ...]] = {}
     car: dict[str, Any] = {}
+    expert = ""
     frames = []
     for m in [*models, EXPERT]:
-        ev = io.read_json(metrics_root / "eval" / f"{m}.json")
+        ev = io.read_json(metrics_root / ("eval" if m == EXPERT else evaluation) / f"{m}.json")
         summaries[m] = ev["summary"]
         per_seed[m] = ev["seeds"]
         speed[m] = ev.get("live_speed", {})
         per_track[m] = ev.get("test_mae_per_track", {})
-        frames.append(pd.read_csv(results_root / m / "episodes.csv"))
-        if m != EXPERT:
-            tr = io.read_json(metrics_root / "train" / f"{m}.json")
+        where = results_root if m == EXPERT or model_results is None else model_results
+        frames.append(pd.read_csv(where / m / "episodes.csv"))
+        if m == EXPERT:
+            expert = str(ev.get("expert") or "")
+        else:
+            tr = io.read_json(metrics_root / train / f"{m}.json")
             first = str(min(int(s) for s in tr["seeds"]))
             params[m] = int(tr["seeds"][first]["parameters"]["total"])
             n_tracks[m] = int(tr["n_tracks"])
+            train_tracks[m] = tuple(tr.get("tracks") or ())
             car = tr.get("car", car)
             configs[m] = dict(tr.get("config") or {"tuned": False})
     return Inputs(
@@ -107,12 +138,17 @@ def load_inputs(
         speed,
         per_track,
         configs,
+        expert,
+        train_tracks,
     )
 
 
 def config_labels(inp: Inputs, cfg: ReportSteeringConfig) -> dict[str, str]:
     """Display row name -> ``tuned`` / ``default`` (``–`` for the expert)."""
-    return {**{name(m, cfg): inp.config_label(m) for m in inp.models}, name(EXPERT, cfg): "–"}
+    return {
+        **{name(m, cfg): inp.config_label(m) for m in inp.models},
+        name(EXPERT, cfg, inp): "–",
+    }
 
 
 def _stat(inp: Inputs, model: str, key: str) -> tuple[float, float]:
@@ -171,22 +207,35 @@ def table2(inp: Inputs, cfg: ReportSteeringConfig, authors_jerk: Mapping[str, An
         stats = _km(inp.summaries[m])
         if m in authors_jerk:
             stats["empty/authors_jerk"] = authors_jerk[m]
-        rows.append((name(m, cfg), stats))
+        rows.append((name(m, cfg, inp), stats))
     for c in cols:
         c.paper = {name(k, cfg): v for k, v in c.paper.items()}
     caption = (
-        "Mean ± sd over seeds; each seed's value is its mean over the test tracks. Test MAE on "
-        "the normalised steering command (× 0.3665 for rad). Jerk: mean |Δ³δ|/Δt³ of the "
-        "applied steering angle per episode; the paper's jerk is the authors' signed mean with "
-        "Δt = 0.1 s (next column, same definition on our episodes). † not ranked."
+        "Ours: mean ± sd over seeds; each seed's value is its mean over the test tracks. "
+        f"`paper`: {paper_source(paper.TABLE)}: {paper.ROWS}. Test MAE on the normalised "
+        f"steering command (× {_lock(inp.car)} for rad, the car's steer lock). Jerk: mean "
+        "|Δ³δ|/Δt³ of the applied steering angle per episode; the paper's jerk is the authors' "
+        f"signed mean with Δt = {dm.AUTHORS_JERK_DT_S:g} s (next column, same definition on our "
+        "episodes). † not ranked."
     )
     return Table(
         cols,
         rows,
-        not_ranked={name(EXPERT, cfg)},
+        not_ranked={name(EXPERT, cfg, inp)},
         caption=caption,
         config=config_labels(inp, cfg),
     )
+
+
+def _number(value: Any) -> str:
+    """A configured number as written (``1.0`` -> ``1``), ``–`` when the context lacks it."""
+    return "–" if value is None else f"{float(value):g}"
+
+
+def _lock(car: Mapping[str, Any]) -> str:
+    """The car's steer lock in rad, to 4 significant digits (``0.3665``), or ``–``."""
+    lock = car.get("steer_lock_rad")
+    return "–" if lock is None else f"{float(lock):.4g}"
 
 
 def traffic_table(inp: Inputs, cfg: ReportSteeringConfig) -> Table:
@@ -198,8 +247,8 @@ def traffic_table(inp: Inputs, cfg: ReportSteeringConfig) -> Table:
         Column("traffic/on_policy_mae", "On-policy MAE"),
         Column("test/mae_d2", "Test MAE (D2 rows)"),
     ]
-    rows = [(name(m, cfg), _km(inp.summaries[m])) for m in [*inp.models, EXPERT]]
-    return Table(cols, rows, not_ranked={name(EXPERT, cfg)}, config=config_labels(inp, cfg))
+    rows = [(name(m, cfg, inp), _km(inp.summaries[m])) for m in [*inp.models, EXPERT]]
+    return Table(cols, rows, not_ranked={name(EXPERT, cfg, inp)}, config=config_labels(inp, cfg))
 
 
 def parameter_table(inp: Inputs, cfg: ReportSteeringConfig) -> str:
@@ -214,6 +263,10 @@ def parameter_table(inp: Inputs, cfg: ReportSteeringConfig) -> str:
             f"| {name(m, cfg)} | {inp.parameters[m]:,} | {'–' if pp is None else f'{pp:,}'} | "
             f"{inp.n_tracks[m]} | {'–' if pt is None else pt} |"
         )
+    lines.append(
+        "\n`paper`: the parameter counts and training-set sizes as the PERNN paper states them "
+        "(`pernn.steering.paper`)."
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -225,8 +278,10 @@ def per_track_frame(inp: Inputs, scenario: str, metric: str = "distance_m") -> p
     return table[order]
 
 
-def per_track_markdown(frame: pd.DataFrame, cfg: ReportSteeringConfig, scale: float) -> str:
-    head = ["track", *(name(c, cfg) for c in frame.columns)]
+def per_track_markdown(
+    frame: pd.DataFrame, cfg: ReportSteeringConfig, scale: float, inp: Inputs | None = None
+) -> str:
+    head = ["track", *(name(c, cfg, inp) for c in frame.columns)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for track, row in frame.iterrows():
         lines.append(
@@ -286,7 +341,7 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
             f"{ABOUT_AS_FAR:.0%}); PERNN drove farther on {wins} of {n} test tracks, mean "
             f"per-track difference {diff:+.0f} m, Wilcoxon signed-rank p = {fmt(p)}. In absolute "
             f"terms neither drives far: {dist['pernn']:.0f} and {dist['fcnn_large']:.0f} m "
-            f"against the paper's {pd_:.0f} and {pl_:.0f} m and the expert's "
+            f"against the paper's {pd_:.0f} and {pl_:.0f} m ({paper.TABLE}) and the expert's "
             f"{dist[EXPERT]:.0f} m through the same harness."
         )
     physics = [m for m in ("pinn", "penn", "pernn") if m in models]
@@ -297,8 +352,8 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
         best_fcnn = max(fcnn_all, key=lambda m: dist[m])
         beaten = [m for m in physics if dist[m] > dist[best_fcnn]]
         out.append(
-            f"Physics-informed models ({', '.join(name(m, cfg) for m in physics)}, 6 tracks) "
-            f"drove {dp:.0f} m on average, the FCNNs {df:.0f} m; "
+            f"Physics-informed models ({', '.join(name(m, cfg) for m in physics)}, "
+            f"{_tracks(inp, physics)}) drove {dp:.0f} m on average, the FCNNs {df:.0f} m; "
             f"{len(beaten)} of {len(physics)} beat the best FCNN ({name(best_fcnn, cfg)}, "
             f"{dist[best_fcnn]:.0f} m)."
         )
@@ -308,12 +363,13 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
         rel = ", ".join(f"{name(m, cfg)} {jerk['pernn'] / jerk[m]:.2f}" for m in fcnns)
         verdict = (
             "holds"
-            if len(lower) == len(fcnns) and all(jerk["pernn"] < 0.5 * jerk[m] for m in fcnns)
+            if len(lower) == len(fcnns) and all(jerk["pernn"] < FAR_LESS * jerk[m] for m in fcnns)
             else "does not hold"
         )
         out.append(
-            f"Claim 'PERNN steers with far less jerk than the FCNNs' (taken as less than half "
-            f"of each FCNN's): {verdict}: PERNN's jerk is {fmt(jerk['pernn'])} rad/s³, ratio to "
+            f"Claim 'PERNN steers with far less jerk than the FCNNs' (taken as less than "
+            f"{FAR_LESS:.0%} of each FCNN's): {verdict}: PERNN's jerk is {fmt(jerk['pernn'])} "
+            "rad/s³, ratio to "
             f"{rel}; lower than {len(lower)} of {len(fcnns)} FCNNs."
         )
         best = ranked[0]
@@ -327,7 +383,7 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
             if other in models:
                 diff, wins, p = _paired(inp, "pernn", other)
                 out.append(
-                    f"PERNN vs {name(other, cfg)} (same 6 tracks): distance "
+                    f"PERNN vs {name(other, cfg)} ({_same_tracks(inp, 'pernn', other)}): distance "
                     f"{dist['pernn']:.0f} vs {dist[other]:.0f} m (farther on {wins} tracks, "
                     f"p = {fmt(p)}), test MAE {fmt(mae['pernn'])} vs {fmt(mae[other])}."
                 )
@@ -360,10 +416,10 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
         )
     left = inp.episodes[(inp.episodes["driver"] != EXPERT)]
     share = float(left["left_track"].mean()) if len(left) else math.nan
-    short = float((left["distance_m"] < 1000).mean()) if len(left) else math.nan
+    short = float((left["distance_m"] < SHORT_EPISODE_M).mean()) if len(left) else math.nan
     out.append(
         f"Of {len(left)} live model episodes, {share:.0%} ended by leaving the track and "
-        f"{short:.0%} before 1 km; the expert left the track in "
+        f"{short:.0%} before {SHORT_EPISODE_M / 1000:g} km; the expert left the track in "
         f"{_stat(inp, EXPERT, 'empty/left_track')[0]:.0%} of its empty-road episodes."
     )
     mae_on = {m: _stat(inp, m, "empty/on_policy_mae")[0] for m in models}
@@ -384,12 +440,28 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
     speed_train = inp.split.get("train_mean_speed_kmh")
     speed_live = _stat(inp, EXPERT, "empty/mean_speed_kmh")[0]
     if speed_train:
+        slower = "below" if speed_live < speed_train else "at or above"
+        expert = inp.expert or "the expert"
         out.append(
             f"Speed: the shared controller drives at {speed_live:.0f} km/h on average (expert "
-            f"steering), the demonstrations at {speed_train:.0f} km/h (berniw's own pace), so "
-            "every model steers at speeds below most of its training data."
+            f"steering), the demonstrations at {speed_train:.0f} km/h ({expert} at its own "
+            f"pace), so every model steers at speeds {slower} its training data's mean."
         )
     return out
+
+
+def _tracks(inp: Inputs, models: Sequence[str]) -> str:
+    """The models' training-set sizes: ``6 tracks`` when they share one, else ``6/14 tracks``."""
+    sizes = sorted({inp.n_tracks[m] for m in models if m in inp.n_tracks})
+    return f"{'/'.join(str(n) for n in sizes) or '–'} tracks"
+
+
+def _same_tracks(inp: Inputs, a: str, b: str) -> str:
+    """``both trained on the same 6 tracks``, or ``trained on 6 vs 14 tracks``."""
+    ta, tb = inp.train_tracks.get(a), inp.train_tracks.get(b)
+    if ta and tb and set(ta) == set(tb):
+        return f"both trained on the same {len(ta)} tracks"
+    return f"trained on {inp.n_tracks.get(a, '–')} vs {inp.n_tracks.get(b, '–')} tracks"
 
 
 # --- figures ---------------------------------------------------------------------------------
@@ -421,7 +493,7 @@ def _scatter(
         )
         if m in paper_y and m in paper_x:
             ax.plot(paper_x[m], paper_y[m] * scale, "x", color=color, ms=8)
-    ax.plot([], [], "kx", label="paper")
+    ax.plot([], [], "kx", label=f"paper ({paper.TABLE})")
     if logx:
         ax.set_xscale("log")
     ax.set_xlabel(xlabel)
@@ -567,7 +639,7 @@ def figures(
             fmt="o",
             color=f"C{i}",
             capsize=3,
-            label=name(m, cfg),
+            label=name(m, cfg, inp),
         )
     ax.set_xlabel("steering jerk (rad/s³)")
     ax.set_ylabel("distance before leaving the track (m)")
@@ -600,7 +672,7 @@ def _trace_figure(
         part = t[(t.track == cfg.trace_track) & (t.scenario == "empty") & (t.seed == seed)]
         part = part[part.time_s >= 0]
         if len(part):
-            ax.plot(part.dist_raced, part.steer, lw=0.8, color=f"C{i}", label=name(m, cfg))
+            ax.plot(part.dist_raced, part.steer, lw=0.8, color=f"C{i}", label=name(m, cfg, inp))
             drawn += 1
     if not drawn:
         plt.close(fig)
@@ -653,7 +725,10 @@ def write_report(
     tables_dir: Path,
     context: Mapping[str, Any],
     traces: pd.DataFrame | None = None,
+    dagger: tuple[Inputs, Mapping[str, Mapping[str, Any]], pd.DataFrame | None] | None = None,
 ) -> str:
+    """``dagger``: the DAgger policies' inputs, their per-round metrics and traces (adds the
+    DAgger section)."""
     authors = authors_jerk_by_seed(traces) if traces is not None and len(traces) else {}
     t2 = table2(inp, cfg, authors)
     tt = traffic_table(inp, cfg)
@@ -682,7 +757,7 @@ def write_report(
     speed = {m: v.get("ticks_per_s", math.nan) for m, v in inp.live_speed.items()}
     parts = [
         "# TORCS steering: physics-encoded networks vs FCNNs, driving live on unseen tracks\n",
-        f"Profile `{context.get('profile')}`, seeds {seeds} (mean ± sd over seeds), commit "
+        f"Seeds {seeds} (mean ± sd over seeds), commit "
         f"{context.get('git_commit')}. Generated by `dvc repro report_steering`. "
         f"Configurations: {n_tuned} of {len(inp.models)} models at their tuned configuration "
         "(column `config`; see Configurations below).\n",
@@ -700,9 +775,10 @@ def write_report(
         f"- Live: every seed of every model drives every test track once on an empty road and "
         f"once in traffic ({', '.join(SCENARIOS)}), up to {context.get('max_distance_m'):.0f} m "
         f"or {context.get('max_time_s'):.0f} s of race time, ending at the first tick with "
-        "|trackPos| > 1. One shared speed controller and gear logic for every driver "
-        f"({context.get('controller')}); the expert's steering through the same harness is the "
-        "upper reference.",
+        f"|trackPos| > {_number(context.get('offtrack_trackpos'))}. One shared speed "
+        f"controller and gear logic for every driver ({context.get('controller')}); the "
+        f"expert's ({inp.expert or '–'}) steering through the same harness is the upper "
+        "reference.",
         f"- Steering entropy: Nakayama's, α = {fmt(split.get('entropy_alpha_cmd'))} (command "
         "units) from the expert's clean demonstrations on the training tracks.\n",
         "## Table 2 (empty road)\n",
@@ -712,7 +788,7 @@ def write_report(
         "\n## Configurations\n",
         "`tuned`: trained over the seeds at the best configuration of its own Optuna study "
         "(validation tracks only, `docs/tuning.md`); `default`: the configuration in "
-        "params.yaml (no study ran: `tune_steering.n_trials: 0` in the quick profile, or "
+        "params.yaml (no study ran: `tune_steering.n_trials: 0`, or "
         "`train_steering.use_tuned: false`). `val default` / `val best` are the study's "
         "validation objective (`tune_steering.metric`, one trial seed) for the params.yaml "
         "configuration (trial 0) and for the best trial. A tuned FCNN's layer sizes come from "
@@ -724,13 +800,143 @@ def write_report(
         "\n".join(f"- {f}" for f in findings(inp, cfg)) + "\n",
         "\n## Per-track distance before leaving the track (km, mean over seeds)\n",
         "Empty road:\n",
-        per_track_markdown(empty_tracks, cfg, 1e-3),
+        per_track_markdown(empty_tracks, cfg, 1e-3, inp),
         "\nTraffic:\n",
-        per_track_markdown(traffic_tracks, cfg, 1e-3),
+        per_track_markdown(traffic_tracks, cfg, 1e-3, inp),
         "\n## Live evaluation throughput (ticks/s, whole stage incl. simulator start-up)\n",
-        ", ".join(f"{name(m, cfg)} {v:.0f}" for m, v in speed.items()) + "\n",
+        ", ".join(f"{name(m, cfg, inp)} {v:.0f}" for m, v in speed.items()) + "\n",
     ]
+    if dagger is not None:
+        dg, rounds, dg_traces = dagger
+        dg_authors = (
+            authors_jerk_by_seed(dg_traces) if dg_traces is not None and len(dg_traces) else {}
+        )
+        parts += dagger_parts(inp, dg, rounds, cfg, context, tables_dir, dg_authors)
     return write_markdown(parts, figs, out_md)
+
+
+# --- DAgger ----------------------------------------------------------------------------------
+def clean_lap_fraction(inp: Inputs, model: str, scenario: str) -> float:
+    """Share of a driver's (track, seed) episodes that completed at least one lap before
+    leaving the track."""
+    e = inp.episodes[(inp.episodes["driver"] == model) & (inp.episodes["scenario"] == scenario)]
+    return float((e["laps"] >= 1).mean()) if len(e) else math.nan
+
+
+def _ms(inp: Inputs, model: str, key: str, scale: float = 1.0, digits: int = 0) -> str:
+    mean, sd = _stat(inp, model, key)
+    if not math.isfinite(mean):
+        return "–"
+    sd_text = f" ± {sd * scale:.{digits}f}" if math.isfinite(sd) else ""
+    return f"{mean * scale:.{digits}f}{sd_text}"
+
+
+def bc_vs_dagger_table(bc: Inputs, dg: Inputs, cfg: ReportSteeringConfig) -> str:
+    """Per model: behaviour cloning and DAgger on the same test tracks, seeds and harness."""
+    head = (
+        "| model | training | distance empty (m) | distance traffic (m) | laps empty | "
+        "clean lap empty | clean lap traffic | on-policy MAE empty | mean speed (km/h) |"
+    )
+    lines = [head, "|" + "---|" * 9]
+    for label, inp, models in (("BC", bc, bc.models), ("DAgger", dg, dg.models)):
+        for m in models:
+            lines.append(
+                f"| {name(m, cfg, inp)} | {label} | {_ms(inp, m, 'empty/distance_m')} | "
+                f"{_ms(inp, m, 'traffic/distance_m')} | {_ms(inp, m, 'empty/laps', digits=2)} | "
+                f"{clean_lap_fraction(inp, m, 'empty'):.0%} | "
+                f"{clean_lap_fraction(inp, m, 'traffic'):.0%} | "
+                f"{_ms(inp, m, 'empty/on_policy_mae', digits=3)} | "
+                f"{_ms(inp, m, 'empty/mean_speed_kmh')} |"
+            )
+    e = EXPERT
+    lines.append(
+        f"| {name(e, cfg, bc)} | expert | {_ms(bc, e, 'empty/distance_m')} | "
+        f"{_ms(bc, e, 'traffic/distance_m')} | {_ms(bc, e, 'empty/laps', digits=2)} | "
+        f"{clean_lap_fraction(bc, e, 'empty'):.0%} | {clean_lap_fraction(bc, e, 'traffic'):.0%} "
+        f"| – | {_ms(bc, e, 'empty/mean_speed_kmh')} |"
+    )
+    return "\n".join(lines) + "\n"
+
+
+def rounds_table(
+    rounds: Mapping[str, Mapping[str, Any]], models: Sequence[str], cfg: ReportSteeringConfig
+) -> str:
+    """Per model and round, mean over seeds on the model's training tracks: the policy that
+    drove (round r drives round r-1's policy; the last line drives the final policy), its
+    on-policy MAE against the expert and the distance it drove, the ticks collected and the
+    training rows; then the validation MAE of the policy trained in that round."""
+    lines = [
+        "| model | round | beta | policy driving | on-policy MAE empty | on-policy MAE traffic | "
+        "distance empty (m) | distance traffic (m) | ticks | training rows | val MAE |",
+        "|" + "---|" * 11,
+    ]
+    for m in models:
+        seeds = (rounds.get(m) or {}).get("seeds") or {}
+        by_round: dict[int, list[Mapping[str, Any]]] = {}
+        for s in seeds.values():
+            for r in s.get("rounds", []):
+                by_round.setdefault(int(r["round"]), []).append(r)
+        for r, items in sorted(by_round.items()):
+
+            def mean(get: Any, items: list[Mapping[str, Any]] = items) -> float:
+                vals = [float(v) for v in (get(i) for i in items) if v is not None]
+                vals = [v for v in vals if math.isfinite(v)]
+                return float(np.mean(vals)) if vals else math.nan
+
+            driving = (
+                "expert" if r == 0 else ("final" if items[0].get("final") else f"round {r - 1}")
+            )
+            lines.append(
+                f"| {name(m, cfg)} | {r} | {items[0].get('beta', math.nan):g} | {driving} | "
+                f"{fmt(mean(lambda i: (i.get('empty') or {}).get('policy_mae')))} | "
+                f"{fmt(mean(lambda i: (i.get('traffic') or {}).get('policy_mae')))} | "
+                f"{mean(lambda i: (i.get('empty') or {}).get('distance_m_mean')):.0f} | "
+                f"{mean(lambda i: (i.get('traffic') or {}).get('distance_m_mean')):.0f} | "
+                f"{mean(lambda i: i.get('ticks')):.0f} | "
+                f"{mean(lambda i: i.get('train_rows')):.0f} | "
+                f"{fmt(mean(lambda i: (i.get('val') or {}).get('steer_mae')))} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def dagger_parts(
+    bc: Inputs,
+    dg: Inputs,
+    rounds: Mapping[str, Mapping[str, Any]],
+    cfg: ReportSteeringConfig,
+    context: Mapping[str, Any],
+    tables_dir: Path,
+    authors: Mapping[str, Any],
+) -> list[str]:
+    """The DAgger section: BC vs DAgger, Table 2 and its findings on the DAgger policies, and
+    the per-round evidence (on-policy MAE on the training tracks)."""
+    d = context.get("dagger") or {}
+    t2 = table2(dg, cfg, authors)
+    t2.write(tables_dir / "table2_dagger")
+    beta = ", ".join(f"{b:g}" for b in d.get("beta", []))
+    return [
+        "\n## DAgger: on-policy data with the hosted expert\n",
+        f"Each seed of each model runs {d.get('rounds')} rounds (β per round: {beta}) on its "
+        "own training tracks only (never a validation or test track): round 0 drives the "
+        "expert alone through the live harness (the shared speed controller), round r ≥ 1 "
+        "drives round r−1's policy mixed with the expert by β (applied = β·expert + (1−β)·"
+        "policy); every visited tick is labelled with the hosted expert's command at that "
+        f"tick, every {d.get('stride')}th tick goes into the aggregate "
+        f"({'with' if d.get('demonstrations') else 'without'} the racing-pace "
+        "demonstrations), and the model is retrained on it (its phases as configured). "
+        f"Per round at most {d.get('max_ticks_per_round')} ticks, episodes up to "
+        f"{_number(d.get('max_distance_m'))} m. The DAgger policies are then driven on the "
+        "same test tracks, seeds and traffic as behaviour cloning (BC).\n",
+        bc_vs_dagger_table(bc, dg, cfg),
+        "\n`clean lap`: share of (track, seed) episodes that completed a lap before leaving "
+        "the track. Mean ± sd over seeds.\n",
+        "\n### Per round, on the training tracks\n",
+        rounds_table(rounds, dg.models, cfg),
+        "\n### Table 2 with the DAgger policies (empty road)\n",
+        t2.markdown(),
+        "\n### Findings on the DAgger policies (computed from the numbers above)\n",
+        "\n".join(f"- {f}" for f in findings(dg, cfg)) + "\n",
+    ]
 
 
 def summary_metrics(inp: Inputs) -> dict[str, float]:

@@ -33,6 +33,9 @@ def small_params(root):
     t.update(models=MODELS, seeds=[0, 1], stride=2, max_epochs=2)
     p["evaluate_steering"].update(max_distance_m=120.0, test_stride=2)
     p["report_steering"]["trace_track"] = TEST
+    p["dagger_steering"].update(
+        models=["pernn"], rounds=2, beta=[1.0, 0.0], max_ticks_per_round=1600, max_distance_m=120.0
+    )
     return p
 
 
@@ -78,6 +81,15 @@ def run(tmp_path_factory, torcs_cfg):
             m / "train" / f"{model}.json", root / "results" / model, m / "eval" / f"{model}.json",
             progress=False,
         )  # fmt: skip
+    out["dagger/pernn"] = stages.run_dagger(
+        p, "pernn", root / "processed", d / "split.json", root / "models_dagger" / "pernn",
+        root / "dagger_data" / "pernn", m / "dagger" / "pernn.json", progress=False,
+    )  # fmt: skip
+    out["eval_dagger/pernn"] = stages.run_evaluate(
+        p, "pernn", root / "models_dagger" / "pernn", root / "processed", d / "split.json",
+        m / "dagger" / "pernn.json", root / "results_dagger" / "pernn",
+        m / "eval_dagger" / "pernn.json", progress=False,
+    )  # fmt: skip
     out["eval/expert"] = stages.run_evaluate_expert(
         p, d / "split.json", root / "results" / "expert", m / "eval" / "expert.json", False
     )
@@ -132,7 +144,7 @@ def test_report_and_mlflow(run):
     text = (root / "steering.md").read_text()
     assert "## Table 2 (empty road)" in text and "| PERNN |" in text and "FCNN-small" in text
     assert "Expert (berniw 3)" in text and "## Findings" in text
-    assert "0.0214" in text  # the paper's PERNN MAE beside ours
+    assert "0.0214" in text  # the paper's PERNN MAE beside ours (Table 2, pernn.steering.paper)
     for f in (
         "table2.md",
         "table2.csv",
@@ -159,7 +171,8 @@ def test_report_and_mlflow(run):
     ]
     assert sorted(r.data.tags["seed"] for r in kids) == ["0", "1"]
     kid = kids[0]
-    assert kid.data.tags["residual"] == "yes (input)" and kid.data.tags["train_tracks"] == "1"
+    assert kid.data.tags["residual"] == "yes" and kid.data.tags["residual_source"] == "input"
+    assert kid.data.tags["train_tracks"] == "1"
     assert kid.data.metrics["parameters"] == 5611
     assert "empty/distance_m" in kid.data.metrics and "test/mae" in kid.data.metrics
     assert "empty/distance_m" in parents["pernn"].data.metrics
@@ -167,3 +180,37 @@ def test_report_and_mlflow(run):
     assert "live/per_track.csv" in arts
     expert = [r for r in runs if r.data.tags.get("model") == "expert"]
     assert len(expert) == 1
+
+
+def test_dagger_rounds_on_the_training_track_with_mlflow_and_report(run):
+    root, out = run
+    dg = out["dagger/pernn"]
+    assert dg["training"] == "dagger" and dg["tracks"] == [TRAIN]  # never val or test
+    for seed in ("0", "1"):
+        rounds = dg["seeds"][seed]["rounds"]
+        assert [r["round"] for r in rounds] == [0, 1, 2]  # two rounds and the final drive
+        assert rounds[0]["beta"] == 1.0 and rounds[1]["beta"] == 0.0 and rounds[2]["final"]
+        assert rounds[1]["train_rows"] > rounds[0]["train_rows"]  # the aggregate grows
+        assert rounds[1]["empty"]["policy_mae"] >= 0  # round 1 drove round 0's policy
+        d = root / "models_dagger" / "pernn" / f"seed_{seed}"
+        assert (d / "policy.npz").read_bytes() == (d / "rounds" / "1" / "policy.npz").read_bytes()
+    rows = sorted(p.name for p in (root / "dagger_data" / "pernn").glob("*.parquet"))
+    assert rows == ["round_0.parquet", "round_1_seed_0.parquet", "round_1_seed_1.parquet"]
+    ticks = pd.read_parquet(root / "dagger_data" / "pernn" / "round_1_seed_0.parquet")
+    assert set(ticks["track"].astype(str)) == {TRAIN} and (ticks["round"] == 1).all()
+    e = out["eval_dagger/pernn"]["summary"]
+    assert e["empty/episodes"]["mean"] == 1 and e["empty/distance_m"]["mean"] > 0
+    client = mlflow.MlflowClient()
+    exp = client.get_experiment_by_name("steering")
+    runs = client.search_runs([exp.experiment_id], "tags.training = 'dagger'")
+    per_round = [r for r in runs if "round" in r.data.tags]
+    assert sorted(r.data.tags["round"] for r in per_round) == ["0", "0", "1", "1"]
+    assert all(r.data.tags["mlflow.parentRunId"] for r in per_round)
+    assert any(
+        "empty/policy_mae" in r.data.metrics for r in per_round if r.data.tags["round"] == "1"
+    )
+    bc = client.search_runs([exp.experiment_id], "tags.training = 'bc'")
+    assert bc  # BC runs side by side, told apart by the tag
+    text = (root / "steering.md").read_text()
+    assert "## DAgger: on-policy data with the hosted expert" in text
+    assert "| PERNN | DAgger |" in text and "### Per round, on the training tracks" in text
