@@ -858,6 +858,21 @@ def bc_vs_dagger_table(bc: Inputs, dg: Inputs, cfg: ReportSteeringConfig) -> str
     return "\n".join(lines) + "\n"
 
 
+def _every(stride: Any) -> str:
+    """``every tick``, ``every 2nd tick``, ``every 10th tick``."""
+    if stride is None:
+        return "every –th tick"
+    k = int(stride)
+    if k == 1:
+        return "every tick"
+    suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
+    return f"every {k}{suffix} tick"
+
+
+def _count(value: float) -> str:
+    return f"{value:.0f}" if math.isfinite(value) else "–"
+
+
 def rounds_table(
     rounds: Mapping[str, Mapping[str, Any]], models: Sequence[str], cfg: ReportSteeringConfig
 ) -> str:
@@ -893,7 +908,7 @@ def rounds_table(
                 f"{mean(lambda i: (i.get('empty') or {}).get('distance_m_mean')):.0f} | "
                 f"{mean(lambda i: (i.get('traffic') or {}).get('distance_m_mean')):.0f} | "
                 f"{mean(lambda i: i.get('ticks')):.0f} | "
-                f"{mean(lambda i: i.get('train_rows')):.0f} | "
+                f"{_count(mean(lambda i: i.get('train_rows')))} | "
                 f"{fmt(mean(lambda i: (i.get('val') or {}).get('steer_mae')))} |"
             )
     return "\n".join(lines) + "\n"
@@ -921,7 +936,7 @@ def dagger_parts(
         "expert alone through the live harness (the shared speed controller), round r ≥ 1 "
         "drives round r−1's policy mixed with the expert by β (applied = β·expert + (1−β)·"
         "policy); every visited tick is labelled with the hosted expert's command at that "
-        f"tick, every {d.get('stride')}th tick goes into the aggregate "
+        f"tick, {_every(d.get('stride'))} goes into the aggregate "
         f"({'with' if d.get('demonstrations') else 'without'} the racing-pace "
         "demonstrations), and the model is retrained on it (its phases as configured). "
         f"Per round at most {d.get('max_ticks_per_round')} ticks, episodes up to "
