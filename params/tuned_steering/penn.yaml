@@ -13,5 +13,7 @@ default_value: null
 n_complete: 0
 n_pruned: 0
 n_failed: 0
+data_source: ''
+data_version: 307bb8cd8617
 params: {}
 overrides: {}
