@@ -8,6 +8,7 @@ repeating recorded trials. The server and every worker are stopped, also on fail
 from __future__ import annotations
 
 import copy
+import functools
 import os
 import signal
 import subprocess
@@ -31,6 +32,20 @@ from pernn.tune.toy import toy_params
 from pernn.tune.worker import PID_ATTR, RETRY_ATTR
 
 PERNN = [sys.executable, "-m", "pernn.cli"]
+
+
+@functools.cache
+def _storage(url: str) -> optuna.storages.RDBStorage:
+    """One storage (one connection pool) per URL for the whole test process. A fresh
+    ``optuna.load_study(storage=url)`` per poll opens a new SQLAlchemy pool each time, and
+    the old pools' connections stay open until the garbage collector finds them (measured:
+    about 40 idle connections after 120 polls), enough with the workers' own to reach
+    PostgreSQL's max_connections ("sorry, too many clients already")."""
+    return optuna.storages.RDBStorage(url)
+
+
+def _load(name: str, url: str) -> optuna.Study:
+    return optuna.load_study(study_name=name, storage=_storage(url))
 
 
 def assert_consistent(study, mlflow_uri):
@@ -164,7 +179,7 @@ def test_killed_worker_loses_nothing_and_a_rerun_resumes(storages, tmp_path, mon
         while killed is None and time.monotonic() < end and coordinator.poll() is None:
             time.sleep(0.1)
             try:
-                study = optuna.load_study(study_name=name, storage=optuna_url)
+                study = _load(name, optuna_url)
             except KeyError:
                 continue  # not created yet
             for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
@@ -180,7 +195,7 @@ def test_killed_worker_loses_nothing_and_a_rerun_resumes(storages, tmp_path, mon
             coordinator.wait()
     assert _workers_of(coordinator.pid) == []  # no orphans
 
-    study = optuna.load_study(study_name=name, storage=optuna_url)
+    study = _load(name, optuna_url)
     n_trials = len(study.trials)
     by_state = {}
     for t in study.trials:
@@ -205,9 +220,9 @@ def test_killed_worker_loses_nothing_and_a_rerun_resumes(storages, tmp_path, mon
     # coordinator in this process this time: the same function the command calls)
     out = tmp_path / "tuned" / "quadratic.yaml"
     tune(case, "quadratic", out, storage=optuna_url, workers=2)
-    assert len(optuna.load_study(study_name=name, storage=optuna_url).trials) == n_trials
+    assert len(_load(name, optuna_url).trials) == n_trials
     tune(case, "quadratic", out, storage=optuna_url, workers=2, n_trials=10)
-    again = optuna.load_study(study_name=name, storage=optuna_url)
+    again = _load(name, optuna_url)
     done = [t for t in again.trials if t.state.name == "COMPLETE"]
     assert len(done) == 10 and len(again.trials) == n_trials + 2
     assert {t.number for t in by_state["COMPLETE"]} <= {t.number for t in done}
@@ -237,7 +252,7 @@ def test_two_workers_tune_a_nee_model_on_postgresql(
     assert _finish(proc, 240) == 0
     assert _workers_of(proc.pid) == []
     case = load_case_study("nee", params)
-    study = optuna.load_study(study_name=case.study_name("pernn"), storage=optuna_url)
+    study = _load(case.study_name("pernn"), optuna_url)
     assert len([t for t in study.trials if t.state.name in ("COMPLETE", "PRUNED")]) == 6
     pids = {t.user_attrs[PID_ATTR] for t in study.trials}
     assert len(pids) == 2  # both workers ran trials
@@ -276,7 +291,7 @@ def test_stopping_the_coordinator_fails_running_trials_and_writes_nothing(tmp_pa
         while time.monotonic() < end:
             time.sleep(0.1)
             try:
-                study = optuna.load_study(study_name=name, storage=optuna_url)
+                study = _load(name, optuna_url)
             except KeyError:
                 continue
             states = [t.state.name for t in study.get_trials(deepcopy=False)]
@@ -292,10 +307,10 @@ def test_stopping_the_coordinator_fails_running_trials_and_writes_nothing(tmp_pa
             coordinator.wait()
     assert _workers_of(coordinator.pid) == []
     assert not (out / "quadratic.yaml").exists()  # nothing half-done
-    study = optuna.load_study(study_name=name, storage=optuna_url)
+    study = _load(name, optuna_url)
     assert "RUNNING" not in {t.state.name for t in study.trials}
     assert_consistent(study, mlflow_url)
     tune(case, "quadratic", out / "quadratic.yaml", storage=optuna_url)  # the rerun finishes it
-    again = optuna.load_study(study_name=name, storage=optuna_url)
+    again = _load(name, optuna_url)
     assert sum(t.state.name == "COMPLETE" for t in again.trials) == 6
     assert (out / "quadratic.yaml").exists()
