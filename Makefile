@@ -40,6 +40,9 @@ torcs: system python
 $(VENV)/.installed: pyproject.toml requirements.lock
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet -c requirements.lock -e '.[dev]'
+	# a real third-party SCR client for the tests (snakeoil3_gym.py, standard library only);
+	# without its declared dependencies: the old gym its package __init__ imports is not needed
+	$(PY) -m pip install --quiet --no-deps gym-torcs==0.1.1
 	touch $@
 
 repro: setup

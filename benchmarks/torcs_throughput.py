@@ -11,6 +11,13 @@ Rows:
   ``--full`` it is EXTRAPOLATED from one measured episode per scenario on a few tracks, scaled
   by each track's length and the episode count; ``--full`` runs it for real into a temp folder.
 Targets (issue 4): expert >= 5,000 ticks/s, Python policy >= 3,000 ticks/s, collection < 10 min.
+
+``--cost`` prints the bridge's own cost instead (issue 15, item 7): the same race (berniw 3,
+5 laps) run by stock TORCS alone, hosted by our robot (without and with the CSV log), and a
+Python policy over the binary bridge and over the SCR text protocol, in simulated seconds per
+wall second, with the robot's own profile of where its per-tick time goes (``robot_*_s`` in
+the episode summary: sensors, of which the 19 track finders, the hosted robot, the link to the
+controller including the controller's own time, the log).
 """
 
 from __future__ import annotations
@@ -30,10 +37,13 @@ import numpy as np
 from tabulate import tabulate
 
 from pernn.torcs import collect
+from pernn.torcs.bridge import RobotSettings, TorcsProcess, prepare, run_dir, unique_race_name
 from pernn.torcs.config import load_collect_config, load_torcs_config
 from pernn.torcs.episode import run_episode, run_expert
+from pernn.torcs.install import check_installed
 from pernn.torcs.policies import Action, CentreLine, Observation
-from pernn.torcs.race import Scenario
+from pernn.torcs.race import Driver, Race, Scenario
+from pernn.torcs.tracks import get_track
 
 TRACKS = ["g-track-1", "alpine-1", "michigan", "dirt-3", "e-track-4"]
 
@@ -144,13 +154,74 @@ def collection_row(cfg: Any, full: bool) -> list[Any]:
     ]
 
 
+def stock_race(cfg: Any, track: str, laps: int) -> float:
+    """Wall seconds of ``laps`` laps by the expert robot alone (no pernnbot in the race)."""
+    lay = check_installed(cfg)
+    info = get_track(track, cfg.system.data_dir)
+    expert = Driver(cfg.expert.module, cfg.expert.index)
+    race = Race(unique_race_name("stock", track), info, laps, (expert,), cfg.grid)
+    with run_dir(cfg, race) as rd:
+        prepare(rd, lay, race, cfg.car, RobotSettings(summary=rd.summary, port=1))
+        with TorcsProcess(cfg, lay, rd) as proc:
+            t0 = time.monotonic()
+            proc.start()
+            proc.wait(cfg.timeouts.episode_s)
+            return time.monotonic() - t0
+
+
+def cost_rows(cfg: Any, tracks: list[str], laps: int = 5) -> list[list[Any]]:
+    """The same race through each path; speed = simulated s per wall s (``time_s`` of the
+    hosted run for stock TORCS: the same driver, car and physics)."""
+    rows = []
+    scen = Scenario("bench", laps=laps)
+    for track in tracks:
+        hosted = run_expert(track, scen, 0, cfg=cfg)
+        stock_wall = min(stock_race(cfg, track, laps) for _ in range(3))
+        sim = hosted.time_s
+        base = sim / stock_wall
+        rows.append([track, "stock berniw alone (torcs-bin -r)", sim, stock_wall, base, 1.0, ""])
+
+        def add(name: str, ep: Any, wall: float, track: str = track, base: float = base) -> None:
+            p = ep.profile
+            prof = (
+                f"robot {p.get('robot_drive_s', 0):.2f} s: finders "
+                f"{p.get('robot_finders_s', 0):.2f}, host {p.get('robot_host_s', 0):.2f}, "
+                f"link {p.get('robot_link_s', 0):.2f}, log {p.get('robot_log_s', 0):.2f}"
+            )
+            speed = ep.time_s / wall
+            rows.append([track, name, ep.time_s, wall, speed, speed / base, prof])
+
+        t0 = time.monotonic()
+        ep = run_expert(track, scen, 0, cfg=cfg)
+        add("berniw hosted by pernnbot", ep, time.monotonic() - t0)
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.monotonic()
+            ep = run_expert(track, scen, 0, cfg=cfg, log_csv=Path(tmp) / "log.csv")
+            add("hosted + SCR CSV log", ep, time.monotonic() - t0)
+        for protocol in ("binary", "scr"):
+            t0 = time.monotonic()
+            ep = run_episode(track, CentreLine(70), scen, 0, cfg=cfg, protocol=protocol)
+            add(f"Python P-controller, {protocol} protocol", ep, time.monotonic() - t0)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--full", action="store_true", help="run the whole default collection")
+    parser.add_argument("--cost", action="store_true", help="the bridge's cost vs stock TORCS")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     cfg = load_torcs_config()
     cfg = dataclasses.replace(cfg, keep_failed_runs=False)
+    if args.cost:
+        print(
+            tabulate(
+                cost_rows(cfg, ["g-track-1", "alpine-1"]),
+                headers=["track", "path", "sim s", "wall s", "sim s/wall s", "x stock", "profile"],
+                floatfmt=("", "", ".1f", ".2f", ".0f", ".2f", ""),
+            )
+        )
+        return
     rows = expert_rows(cfg) + bridge_rows(cfg) + [collection_row(cfg, args.full)]
     print(
         tabulate(

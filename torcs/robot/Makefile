@@ -7,12 +7,12 @@ TORCS_LIB ?= /usr/lib/x86_64-linux-gnu/torcs/lib
 
 CXX ?= g++
 CXXFLAGS ?= -O2 -g0
-CXXFLAGS += -std=c++14 -Wall -Wextra -Wno-unused-parameter -fPIC -D_DEFAULT_SOURCE -DSHM
+CXXFLAGS += -std=c++17 -Wall -Wextra -Wno-unused-parameter -fPIC -D_DEFAULT_SOURCE -DSHM
 CPPFLAGS += -I$(TORCS_INC)
 LDFLAGS += -shared -L$(TORCS_LIB) -Wl,-rpath,$(TORCS_LIB) -Wl,--no-undefined
 LDLIBS += -lrobottools -ltgf -ldl -lm
 
-SOURCES := pernnbot.cpp sensors.cpp bridge.cpp host.cpp scrlog.cpp config.cpp
+SOURCES := pernnbot.cpp sensors.cpp bridge.cpp scrserver.cpp host.cpp scrlog.cpp config.cpp
 OBJECTS := $(SOURCES:%.cpp=$(BUILD)/%.o)
 HEADERS := $(wildcard *.h)
 

@@ -68,6 +68,16 @@ bool BotConfig::load(const char *path, std::string &error) {
             port = (int)l;
         } else if (key == "controller_timeout") {
             good = toDouble(val, controller_timeout) && controller_timeout > 0;
+        } else if (key == "scr_port") {
+            good = toLong(val, l) && l >= 0 && l < 65536;
+            scr_port = (int)l;
+        } else if (key == "scr_realtime") {
+            good = toLong(val, l) && (l == 0 || l == 1);
+            scr_realtime = (int)l;
+        } else if (key == "scr_tick_timeout") {
+            good = toDouble(val, scr_tick_timeout) && scr_tick_timeout > 0;
+        } else if (key == "scr_wait") {
+            good = toDouble(val, scr_wait) && scr_wait >= 0;
         } else if (key == "host_lib") {
             host_lib = val;
         } else if (key == "host_module") {
@@ -121,8 +131,13 @@ bool BotConfig::load(const char *path, std::string &error) {
         }
     }
     fclose(f);
-    if (ok && port == 0 && host_lib.empty()) {
-        error = "neither port (bridge) nor host_lib (stock robot) is set: nothing drives";
+    if (ok && port == 0 && scr_port == 0 && host_lib.empty()) {
+        error = "none of port (bridge), scr_port (SCR client) and host_lib (stock robot) is set: "
+                "nothing drives";
+        ok = false;
+    }
+    if (ok && port != 0 && scr_port != 0) {
+        error = "port (binary bridge) and scr_port (SCR server) are both set: choose one";
         ok = false;
     }
     if (ok && !host_lib.empty() && host_module.empty()) {

@@ -19,6 +19,15 @@ struct BotConfig {
     int port = 0;
     double controller_timeout = 10.0; /* s of wall time to wait for a reply */
 
+    /* SCR server: listen on 127.0.0.1:scr_port for an SCR client (0 = no SCR; exclusive with
+     * port). Synchronous by default: each tick waits for the client's action, for at most
+     * controller_timeout. scr_realtime = 1 is SCR's behaviour: wait scr_tick_timeout, then
+     * drive on with the last action (the episode ends after controller_timeout of silence). */
+    int scr_port = 0;
+    int scr_realtime = 0;
+    double scr_tick_timeout = 0.01; /* s, SCR's 10 ms */
+    double scr_wait = 0.0;          /* s to wait for the client's identification (0 = for ever) */
+
     /* host: drive with a stock robot's module (empty = none), e.g. berniw index 3 */
     std::string host_lib;   /* path of the stock robot's .so */
     std::string host_module; /* its module name = the entry symbol, e.g. "berniw" */

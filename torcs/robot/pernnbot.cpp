@@ -1,6 +1,7 @@
 /*
  * pernnbot: a TORCS 1.3.7 robot that exposes SCR-compatible sensors and actions to Python
- * (bridge mode), records a stock robot driving (host mode), or both.
+ * (bridge mode), serves any SCR client over the SCR text protocol (SCR mode), records a stock
+ * robot driving (host mode), or a bridge/SCR mode with a hosted stock robot as labeller.
  *
  * Copyright (C) 2026 the pernn authors
  * GPL-2.0-or-later: see the header of protocol.h and COPYING in this folder.
@@ -10,6 +11,7 @@
  *   2. compute the SCR sensors (sensors.h);
  *   3. host mode: let the stock robot drive; its controls are the expert's action;
  *   4. bridge mode: send the sensors (+ expert action) to Python, apply the reply;
+ *      SCR mode: send the SCR sensor message to the client, apply its action (scrserver.h);
  *      host mode without bridge: apply the expert's action (+ optional steering noise);
  *   5. append the SCR CSV row (sensors, logged action);
  *   6. check the episode ends: left track, damaged, stuck, distance or time limit, meta stop.
@@ -37,6 +39,7 @@
 #include "host.h"
 #include "protocol.h"
 #include "scrlog.h"
+#include "scrserver.h"
 #include "sensors.h"
 
 namespace {
@@ -80,6 +83,12 @@ struct Episode {
     ScrSensors sensors;
     ScrLog log;
     Bridge bridge;
+    ScrServer scr;
+    ScrAction scr_act;      /* the client's last action (applied again when it is late) */
+    bool scr_extras = false;
+    double focus_ready = -1e18; /* race time from which a focus reading may be given */
+    double scr_silent_since = -1.0; /* wall time of the last datagram (real-time mode) */
+    long scr_late = 0, scr_empty = 0, scr_partial = 0, scr_malformed = 0, scr_clipped = 0;
     HostedRobot host;
 
     double values[PNB_N_VALUES];
@@ -100,6 +109,9 @@ struct Episode {
     double noise = 0.0;
 
     double wall_start = 0.0;
+
+    /* wall time spent per part of the tick (the profile in the summary) */
+    double t_drive = 0.0, t_sensors = 0.0, t_host = 0.0, t_link = 0.0, t_log = 0.0;
 };
 
 Episode *ep = NULL;
@@ -133,8 +145,34 @@ void writeSummary() {
     fprintf(f, "track = %s\n", ep->track ? ep->track->internalname : "");
     fprintf(f, "track_length = %.3f\n", ep->track ? ep->track->length : 0.0);
     fprintf(f, "track_width = %.3f\n", ep->track ? ep->track->width : 0.0);
+    fprintf(f, "robot_drive_s = %.4f\n", ep->t_drive);
+    fprintf(f, "robot_sensors_s = %.4f\n", ep->t_sensors);
+    fprintf(f, "robot_finders_s = %.4f\n", ep->sensors.finder_s);
+    fprintf(f, "robot_host_s = %.4f\n", ep->t_host);
+    fprintf(f, "robot_link_s = %.4f\n", ep->t_link);
+    fprintf(f, "robot_log_s = %.4f\n", ep->t_log);
+    if (ep->cfg.scr_port > 0) {
+        fprintf(f, "scr_port = %d\n", ep->cfg.scr_port);
+        fprintf(f, "scr_late_ticks = %ld\n", ep->scr_late);
+        fprintf(f, "scr_unusable_actions = %ld\n", ep->scr_empty);
+        fprintf(f, "scr_partial_actions = %ld\n", ep->scr_partial);
+        fprintf(f, "scr_malformed_actions = %ld\n", ep->scr_malformed);
+        fprintf(f, "scr_clipped_actions = %ld\n", ep->scr_clipped);
+        fprintf(f, "scr_foreign_datagrams = %ld\n", ep->scr.foreign_datagrams);
+    }
     fclose(f);
     rename(tmp.c_str(), ep->cfg.summary.c_str());
+}
+
+/* Tell the SCR client the race is over. A client that asked for the extras (pernn's own) first
+ * gets the final state with the status, as the binary bridge's end message carries them. */
+void scrSendEnd(int status) {
+    if (ep->scr_extras) {
+        const double none[5] = {-1.0, -1.0, -1.0, -1.0, -1.0};
+        ep->scr.send(scrSensorMessage(ep->values, none, true) + "(pernnEnd " +
+                     std::to_string(status) + ")");
+    }
+    ep->scr.send(status == ST_RESTART ? "***restart***" : "***shutdown***");
 }
 
 /* Stop the episode: mark every car finished so that the race engine ends the race. */
@@ -146,6 +184,7 @@ void endEpisode(tCarElt *car, tSituation *s, int status, const std::string &reas
     ep->values[V_LAPS] = car->_laps > 0 ? car->_laps - 1 : 0;
     for (int i = 0; i < s->_ncars; i++) s->cars[i]->_state |= RM_CAR_STATE_FINISH;
     if (ep->bridge.isOpen()) ep->bridge.sendEnd(ep->seq + 1, status, ep->values);
+    if (ep->scr.isOpen()) scrSendEnd(status);
     ep->log.close();
     writeSummary();
     const double wall = wallClock() - ep->wall_start;
@@ -164,6 +203,79 @@ int autoGear(const tCarElt *car) {
     if (car->_enginerpm > 0.92 * red && g < car->_gearNb - 2) return g + 1;
     if (car->_enginerpm < 0.45 * red && g > 1) return g - 1;
     return g;
+}
+
+/* Log the first few occurrences of an SCR input problem, then only count it. */
+void scrWarn(long count, const char *what, const std::string &detail) {
+    if (count <= 5) {
+        fprintf(stderr, "pernnbot: scr: tick %ld: %s%s%s\n", ep->ticks, what,
+                detail.empty() ? "" : ": ", detail.c_str());
+    }
+    if (count == 5) fprintf(stderr, "pernnbot: scr: (further ones only counted in the summary)\n");
+}
+
+/* The 5 SCR focus readings: range finders at focus-2 .. focus+2 degrees, given at most once
+ * per second of race time and only on the main track; -1 otherwise (as SCR). */
+void focusReadings(const tCarElt *car, const double *v, double *focus) {
+    for (int i = 0; i < 5; i++) focus[i] = -1.0;
+    const double f = ep->scr_act.focus;
+    if (!(fabs(f) <= 90.0) || fabs(v[V_TRACK_POS]) > 1.0 || v[V_TIME] < ep->focus_ready) return;
+    for (int i = 0; i < 5; i++) focus[i] = ep->sensors.rangeFinder(car, f + i - 2.0);
+    ep->focus_ready = v[V_TIME] + 1.0;
+}
+
+/* Send this tick's SCR message and apply the client's answer (or its last action when it is
+ * late in real-time mode). False when the client stayed silent for controller_timeout. */
+bool scrExchange(tCarElt *car, tSituation *s, const double *v, int &meta, std::string &error) {
+    const BotConfig &c = ep->cfg;
+    double focus[5];
+    focusReadings(car, v, focus);
+    ep->scr.send(scrSensorMessage(v, focus, ep->scr_extras));
+    std::string text;
+    const double wait = c.scr_realtime ? c.scr_tick_timeout : c.controller_timeout;
+    const int r = ep->scr.receive(wait, text, error);
+    if (r < 0) return false;
+    const double now = wallClock();
+    if (ep->scr_silent_since < 0.0) ep->scr_silent_since = now;
+    if (r == 0) {
+        if (!c.scr_realtime || now - ep->scr_silent_since >= c.controller_timeout) {
+            char buf[160];
+            snprintf(buf, sizeof(buf), "no action from the SCR client within %g s",
+                     c.controller_timeout);
+            error = buf;
+            return false;
+        }
+        scrWarn(++ep->scr_late, "no action in time, the last one is applied again", "");
+    } else {
+        ep->scr_silent_since = now;
+        ScrActionProblems pr;
+        parseScrAction(text.c_str(), ep->scr_act, pr);
+        if (!pr.any_field) {
+            scrWarn(++ep->scr_empty, "not an action, the last one is applied again",
+                    text.substr(0, 60));
+        } else {
+            if (!pr.missing.empty()) {
+                scrWarn(++ep->scr_partial, "fields missing, their last values are kept",
+                        pr.missing);
+            }
+            if (!pr.malformed.empty()) {
+                scrWarn(++ep->scr_malformed, "malformed fields, their last values are kept",
+                        pr.malformed + " in " + text.substr(0, 60));
+            }
+            if (!pr.clipped.empty()) {
+                scrWarn(++ep->scr_clipped, "out of range, clipped", pr.clipped);
+            }
+        }
+    }
+    const ScrAction &a = ep->scr_act;
+    car->_steerCmd = (tdble)a.steer;
+    car->_accelCmd = (tdble)a.accel;
+    car->_brakeCmd = (tdble)a.brake;
+    car->_clutchCmd = (tdble)a.clutch;
+    car->_gearCmd = a.gear == GEAR_AUTO ? autoGear(car) : a.gear;
+    meta = a.meta;
+    (void)s;
+    return true;
 }
 
 void checkEnds(tCarElt *car, tSituation *s, int meta) {
@@ -258,6 +370,32 @@ void newRace(int index, tCarElt *car, tSituation *s) {
             return;
         }
     }
+    if (c.scr_port > 0) {
+        std::string error;
+        if (!ep->scr.open(c.scr_port, error)) {
+            ep->cfg_ok = false;
+            ep->cfg_error = "SCR server: " + error;
+            return;
+        }
+        fprintf(stderr, "pernnbot: scr: waiting for a client on 127.0.0.1:%d\n", c.scr_port);
+        fflush(stderr);
+        double angles[PNB_N_TRACK];
+        if (!ep->scr.waitForClient(c.scr_wait, angles, ep->scr_extras, error)) {
+            ep->cfg_ok = false;
+            ep->cfg_error = "SCR server: " + error;
+            return;
+        }
+        ep->sensors.init(angles, c.range);
+        std::string fan;
+        for (int i = 0; i < PNB_N_TRACK; i++) {
+            char one[32];
+            snprintf(one, sizeof(one), i ? " %g" : "%g", angles[i]);
+            fan += one;
+        }
+        fprintf(stderr, "pernnbot: scr: client identified (%s), finder angles %s%s\n",
+                c.scr_realtime ? "real time" : "synchronous", fan.c_str(),
+                ep->scr_extras ? ", with extras" : "");
+    }
     if (ep->host.loaded()) ep->host.newRace(car, s);
     fprintf(stderr, "pernnbot: newRace track=%s length=%.1f width=%.1f cars=%d port=%d host=%s\n",
             ep->track ? ep->track->internalname : "?", ep->track ? ep->track->length : 0.0,
@@ -265,8 +403,16 @@ void newRace(int index, tCarElt *car, tSituation *s) {
             c.host_module.empty() ? "-" : c.host_module.c_str());
 }
 
+void driveTick(tCarElt *car, tSituation *s);
+
 void drive(int index, tCarElt *car, tSituation *s) {
     (void)index;
+    const double t0 = wallClock();
+    driveTick(car, s);
+    ep->t_drive += wallClock() - t0;
+}
+
+void driveTick(tCarElt *car, tSituation *s) {
     if (ep->ended) { /* the race engine runs on for a moment after the end */
         memset(&car->ctrl, 0, sizeof(tCarCtrl));
         car->_brakeCmd = 1.0;
@@ -309,7 +455,9 @@ void drive(int index, tCarElt *car, tSituation *s) {
         v[V_PREV_APPLIED + 3] = car->_gearCmd;
         v[V_PREV_APPLIED + 4] = clip(car->_steerCmd, -1.0, 1.0);
     }
+    double t = wallClock();
     ep->sensors.update(car, s, ep->track, v);
+    ep->t_sensors += wallClock() - t;
     if (!allFinite(v, PNB_N_CSV - 5)) {
         endEpisode(car, s, ST_NON_FINITE, "non-finite sensor value");
         return;
@@ -320,7 +468,9 @@ void drive(int index, tCarElt *car, tSituation *s) {
     /* the expert's action (host mode) */
     const bool hosted = ep->host.loaded();
     if (hosted) {
+        t = wallClock();
         ep->host.drive(car, s);
+        ep->t_host += wallClock() - t;
         /* the simulator clamps the commands to these ranges; log what it applies */
         v[V_ACCEL] = clip(car->_accelCmd, 0.0, 1.0);
         v[V_BRAKE] = clip(car->_brakeCmd, 0.0, 1.0);
@@ -334,7 +484,21 @@ void drive(int index, tCarElt *car, tSituation *s) {
     }
 
     int meta = META_DRIVE;
-    if (ep->bridge.isOpen()) {
+    t = wallClock();
+    if (ep->scr.isOpen()) {
+        std::string error;
+        if (!scrExchange(car, s, v, meta, error)) {
+            endEpisode(car, s, ST_CONTROLLER_TIMEOUT, error);
+            return;
+        }
+        if (!hosted) { /* the logged action is the applied one */
+            v[V_ACCEL] = car->_accelCmd;
+            v[V_BRAKE] = car->_brakeCmd;
+            v[V_CLUTCH] = car->_clutchCmd;
+            v[V_GEAR_CMD] = car->_gearCmd;
+            v[V_STEER] = car->_steerCmd;
+        }
+    } else if (ep->bridge.isOpen()) {
         ActMsg act;
         std::string error;
         if (!ep->bridge.exchange(ep->seq, ST_RUNNING, v, act, error)) {
@@ -362,7 +526,10 @@ void drive(int index, tCarElt *car, tSituation *s) {
         car->_steerCmd = (tdble)clip(v[V_STEER] + ep->noise, -1.0, 1.0);
     }
 
+    ep->t_link += wallClock() - t; /* includes the controller's time to answer */
+    t = wallClock();
     ep->log.write(v);
+    ep->t_log += wallClock() - t;
     checkEnds(car, s, meta);
 }
 
@@ -384,11 +551,13 @@ void shutdownRobot(int index) {
         ep->status = ep->cfg_ok ? ST_RACE_ENDED : ST_CONFIG_ERROR;
         ep->reason = ep->cfg_ok ? "the race engine ended the race" : ep->cfg_error;
         if (ep->bridge.isOpen()) ep->bridge.sendEnd(ep->seq + 1, ep->status, ep->values);
+        if (ep->scr.isOpen()) scrSendEnd(ep->status);
         ep->log.close();
         writeSummary();
     }
     ep->host.shutdown();
     ep->bridge.close();
+    ep->scr.close();
 }
 
 int initRobot(int index, void *pt) {

@@ -6,6 +6,11 @@
  */
 #include "scrlog.h"
 
+#include <stdio.h>
+
+#include <charconv>
+#include <cmath>
+
 #include "protocol.h"
 
 std::string scrCsvHeader() {
@@ -24,7 +29,8 @@ std::string scrCsvHeader() {
 
 bool ScrLog::open(const std::string &path) {
     close();
-    f_ = fopen(path.c_str(), "w");
+    path_ = path;
+    f_ = fopen((path + ".part").c_str(), "w");
     if (!f_) return false;
     static char buf[1 << 16];
     setvbuf(f_, buf, _IOFBF, sizeof(buf));
@@ -35,21 +41,35 @@ bool ScrLog::open(const std::string &path) {
 
 void ScrLog::write(const double *v) {
     if (!f_) return;
+    /* One row into a buffer, then one fwrite. std::to_chars with (general, 7) is specified to
+     * give exactly printf's "%.7g" (and "%d" for the integers), at a fraction of the cost. */
+    char line[PNB_N_CSV * 32];
+    char *p = line, *end = line + sizeof(line);
     for (int i = 0; i < PNB_N_CSV; i++) {
+        if (i) *p++ = ',';
         const bool integer = i == V_GEAR || i == V_RACE_POS || i == V_GEAR_CMD;
         if (integer) {
-            fprintf(f_, i ? ",%d" : "%d", (int)v[i]);
-        } else {
-            fprintf(f_, i ? ",%.7g" : "%.7g", v[i]);
+            p = std::to_chars(p, end, (int)v[i]).ptr;
+        } else if (std::isfinite(v[i])) {
+            p = std::to_chars(p, end, v[i], std::chars_format::general, 7).ptr;
+        } else { /* as printf writes them */
+            const char *t = std::isnan(v[i]) ? (std::signbit(v[i]) ? "-nan" : "nan")
+                                             : (v[i] < 0 ? "-inf" : "inf");
+            while (*t) *p++ = *t++;
         }
     }
-    fputc('\n', f_);
+    *p++ = '\n';
+    fwrite(line, 1, p - line, f_);
     rows_++;
 }
 
 void ScrLog::close() {
     if (f_) {
-        fclose(f_);
+        const bool ok = fclose(f_) == 0;
         f_ = NULL;
+        const std::string part = path_ + ".part";
+        if (!ok || rename(part.c_str(), path_.c_str()) != 0) {
+            fprintf(stderr, "pernnbot: cannot complete the log %s\n", path_.c_str());
+        }
     }
 }

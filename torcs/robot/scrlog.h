@@ -15,7 +15,9 @@
 class ScrLog {
   public:
     ~ScrLog() { close(); }
-    /* Open and write the header; false (and errno) on failure. */
+    /* Open <path>.part and write the header; false (and errno) on failure. The file gets its
+     * name on close(), so a log whose simulator was killed stays "<path>.part": never a
+     * complete-looking file with its last row cut. */
     bool open(const std::string &path);
     /* One row: values[0 .. PNB_N_CSV) in protocol.h order. */
     void write(const double *values);
@@ -26,6 +28,7 @@ class ScrLog {
   private:
     FILE *f_ = NULL;
     long rows_ = 0;
+    std::string path_;
 };
 
 /* The header line, exactly as in the authors' data (leading spaces included). */

@@ -7,6 +7,7 @@
 #include "sensors.h"
 
 #include <math.h>
+#include <time.h>
 
 #include <robottools.h>
 
@@ -133,9 +134,13 @@ void ScrSensors::update(tCarElt *car, tSituation *s, tTrack *track, double *v) {
     v[V_SPEED_Y] = car->_speed_y * 3.6;
     v[V_SPEED_Z] = car->_speed_z * 3.6;
     const bool on_track = fabs(track_pos) <= 1.0;
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
     for (int i = 0; i < PNB_N_TRACK; i++) {
         v[V_TRACK + i] = on_track ? rangeFinder(car, angles_rad_[i] * 180.0 / M_PI) : -1.0;
     }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    finder_s += (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec);
     v[V_TRACK_POS] = track_pos;
     for (int i = 0; i < PNB_N_WHEELS; i++) v[V_WHEEL_SPIN + i] = car->_wheelSpinVel(i);
     v[V_Z] = car->_pos_Z - RtTrackHeightL(&tp);

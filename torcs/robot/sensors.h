@@ -32,6 +32,7 @@ class ScrSensors {
     void update(tCarElt *car, tSituation *s, tTrack *track, double *values);
     /* Distance to the main-track edge along a ray at rel_deg from the car axis (+ = right). */
     double rangeFinder(const tCarElt *car, double rel_deg) const;
+    double finder_s = 0.0; /* wall time spent in the 19 track finders (profile) */
 
   private:
     void opponents(const tCarElt *car, const tSituation *s, double *out) const;

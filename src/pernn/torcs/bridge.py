@@ -122,6 +122,10 @@ class RobotSettings:
     summary: Path
     port: int = 0
     host: HostedExpert | None = None
+    scr_port: int = 0  # SCR server mode (torcs/robot/scrserver.h); exclusive with port
+    scr_realtime: bool = False
+    scr_tick_timeout_s: float = 0.01
+    scr_wait_s: float = 0.0  # for the client's identification; 0 = for ever
     log_csv: Path | None = None
     track_angles_deg: tuple[float, ...] = tuple(float(a) for a in range(-90, 91, 10))
     range_m: float = 200.0
@@ -154,6 +158,13 @@ class RobotSettings:
             f"steer_noise_tau = {self.steer_noise_tau_s:g}",
             f"seed = {self.seed}",
         ]
+        if self.scr_port:
+            lines += [
+                f"scr_port = {self.scr_port}",
+                f"scr_realtime = {int(self.scr_realtime)}",
+                f"scr_tick_timeout = {self.scr_tick_timeout_s:g}",
+                f"scr_wait = {self.scr_wait_s:g}",
+            ]
         if self.log_csv is not None:
             lines.append(f"log_csv = {self.log_csv.resolve()}")
         if self.host is not None:

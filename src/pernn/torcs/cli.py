@@ -1,4 +1,5 @@
-"""``pernn torcs ...``: set up TORCS, list tracks, drive one episode, run the collection."""
+"""``pernn torcs ...``: set up TORCS, list tracks, drive one episode, serve SCR clients, run the
+collection."""
 
 from __future__ import annotations
 
@@ -73,8 +74,11 @@ def drive(
     max_time: Annotated[float | None, typer.Option(help="end after this race time, s")] = None,
     speed: Annotated[float, typer.Option(help="target of the Python policies, km/h")] = 80.0,
     csv: Annotated[Path | None, typer.Option(help="write the SCR-style log here")] = None,
+    protocol: Annotated[
+        str, typer.Option(help="how a Python policy talks to the robot: binary or scr")
+    ] = "binary",
 ) -> None:
-    """Drive one episode and print how it ended."""
+    """Drive one episode and print how it ended (exit 1 when the episode failed)."""
     from pernn.logs import setup_logging
     from pernn.torcs import policies
     from pernn.torcs.episode import run_episode, run_expert
@@ -92,13 +96,79 @@ def drive(
                 PolicyName.steer_right: policies.SteerHard(-1.0),
             }
             ep = run_episode(
-                track, pol[policy], scenario, seed, max_distance, max_time, log_csv=csv
+                track,
+                pol[policy],
+                scenario,
+                seed,
+                max_distance,
+                max_time,
+                log_csv=csv,
+                protocol=protocol,
             )
     except PernnError as exc:
         _fail(exc)
     for key, value in ep.manifest_row().items():
         typer.echo(f"{key:18s} {value}")
     typer.echo(f"{'ticks_per_s':18s} {ep.ticks_per_s:.0f}")
+    if ep.failed:
+        typer.echo(f"error: the episode failed: {ep.reason}", err=True)
+        raise typer.Exit(1)
+
+
+@app.command()
+def serve(
+    track: Annotated[str, typer.Option(help="a track name (see `pernn torcs tracks`)")],
+    port: Annotated[int, typer.Option(help="UDP port on 127.0.0.1 (SCR: 3001)")] = 3001,
+    laps: Annotated[int, typer.Option(help="laps of the race")] = 1,
+    opponents: Annotated[
+        str | None, typer.Option(help="stock robots, e.g. 'berniw 4, berniw 5'")
+    ] = None,
+    realtime: Annotated[
+        bool, typer.Option(help="SCR's real-time mode: a late action -> the last one again")
+    ] = False,
+    tick_timeout: Annotated[float, typer.Option(help="real-time wait per tick, s")] = 0.01,
+    client_timeout: Annotated[
+        float, typer.Option(help="client silence that ends the race, s")
+    ] = 10.0,
+    max_time: Annotated[float | None, typer.Option(help="end after this race time, s")] = None,
+    episodes: Annotated[
+        int | None, typer.Option(help="races to serve at most (restarts included)")
+    ] = None,
+    log_dir: Annotated[
+        Path | None, typer.Option(help="write each race's SCR-style CSV log here")
+    ] = None,
+) -> None:
+    """Headless TORCS with an SCR-served car: any SCR client (snakeoil, gym_torcs) drives it.
+
+    Synchronous by default (the simulator waits for each action: a client sees every tick and
+    a run is deterministic). A client's meta 1 restarts the race; Ctrl-C stops everything."""
+    from pernn.logs import setup_logging
+    from pernn.torcs import serve as serve_mod
+
+    setup_logging()
+    try:
+        opts = serve_mod.ServeOptions(
+            track=track,
+            port=port,
+            laps=laps,
+            opponents=serve_mod.parse_opponents(opponents),
+            realtime=realtime,
+            tick_timeout_s=tick_timeout,
+            client_timeout_s=client_timeout,
+            max_time_s=max_time,
+            episodes=episodes,
+            log_dir=log_dir,
+        )
+        races = serve_mod.serve(opts, on_ready=lambda m: typer.echo(m))
+    except PernnError as exc:
+        _fail(exc)
+    except KeyboardInterrupt:
+        typer.echo("stopped (Ctrl-C); the simulator is stopped too", err=True)
+        raise typer.Exit(130) from None
+    typer.echo(serve_mod.describe(races))
+    if races[-1].failed:
+        typer.echo(f"error: {races[-1].reason}", err=True)
+        raise typer.Exit(1)
 
 
 @app.command()

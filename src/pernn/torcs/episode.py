@@ -2,6 +2,11 @@
 policy over the UDP bridge (:func:`run_episode`) or the hosted stock-robot expert
 (:func:`run_expert`, which never leaves C++ and writes its SCR-style log itself).
 
+A policy talks to the robot through the binary bridge protocol (``protocol="binary"``, the
+default) or as an SCR client through the SCR text protocol (``protocol="scr"``,
+:mod:`pernn.torcs.scrproto`); both give the policy the same values and the car the same
+commands.
+
 Every episode ends with a status (:class:`pernn.torcs.bridge.Status`) and a reason: the robot
 ends it when the car leaves the track (``|trackPos| > limit`` for N ticks), is damaged beyond
 the limit, is stuck, reaches the distance or time limit, completes the laps, or when the policy
@@ -16,7 +21,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +30,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from pernn.config import load_params
-from pernn.errors import ConfigError
+from pernn.errors import ConfigError, SimulatorError
 from pernn.torcs import scr
 from pernn.torcs.bridge import (
     EVENT_END,
@@ -50,6 +55,7 @@ from pernn.torcs.config import ScenarioConfig, TorcsConfig, load_torcs_config
 from pernn.torcs.install import check_installed
 from pernn.torcs.policies import STOP, Observation, as_action
 from pernn.torcs.race import EMPTY_ROAD, Race, Scenario, format_drivers, make_race
+from pernn.torcs.scrproto import ScrClientSocket, free_udp_port
 from pernn.torcs.tracks import get_track
 
 log = logging.getLogger(__name__)
@@ -87,6 +93,7 @@ class EpisodeLog:
     values: NDArray[np.float64] | None = None
     csv: Path | None = None
     kept_run_dir: Path | None = None
+    profile: dict[str, float] = field(default_factory=dict)  # the robot's robot_*_s timings
 
     @property
     def status_label(self) -> str:
@@ -197,10 +204,13 @@ def _log_from(
         offtrack_ticks=int(num("offtrack_ticks", 0)),
         steer_noise_std=noise,
         track_length_m=num("track_length"),
+        profile={k: num(k) for k in summary if k.startswith("robot_")},
     )
 
 
-def _finish(proc: TorcsProcess, rd_summary: Path, end_status: int | None) -> tuple[Status, str]:
+def episode_status(
+    proc: TorcsProcess, rd_summary: Path, end_status: int | None
+) -> tuple[Status, str]:
     """Status and reason once the robot said the episode is over (or the process exited)."""
     summary = read_summary(rd_summary)
     if summary:
@@ -252,7 +262,7 @@ def run_expert(
             try:
                 proc.start()
                 proc.wait(cfg.timeouts.episode_s)
-                status, reason = _finish(proc, rd.summary, None)
+                status, reason = episode_status(proc, rd.summary, None)
             except SimulatorFailedError as exc:
                 status, reason = Status.FAILED, str(exc)
                 rd.keep = True
@@ -279,7 +289,11 @@ class BridgeEpisode:
 
     ``act`` sends the action for the current observation and returns the next one, or None
     once the episode is over (``ep.log`` then holds the result). Leaving the ``with`` block
-    early kills the simulator's process group."""
+    early kills the simulator's process group.
+
+    ``protocol="scr"`` drives through the SCR text protocol instead of the binary bridge;
+    ``robot_log`` has the robot write its SCR-style CSV of the episode (the applied actions in
+    the action columns), as it does for the expert's demonstrations."""
 
     def __init__(
         self,
@@ -292,7 +306,12 @@ class BridgeEpisode:
         expert: bool = False,
         episode: int = 0,
         cfg: TorcsConfig | None = None,
+        protocol: str = "binary",
+        robot_log: Path | None = None,
     ) -> None:
+        if protocol not in ("binary", "scr"):
+            raise ConfigError(f"protocol must be 'binary' or 'scr', not {protocol!r}")
+        self.protocol, self.robot_log = protocol, robot_log
         self.cfg = cfg or load_torcs_config()
         self.lay = check_installed(self.cfg)
         info = get_track(track, self.cfg.system.data_dir)
@@ -308,7 +327,7 @@ class BridgeEpisode:
         self._seq = 0
         self._stack = contextlib.ExitStack()
         self._proc: TorcsProcess | None = None
-        self._sock: BridgeSocket | None = None
+        self._sock: BridgeSocket | ScrClientSocket | None = None
         self._rd: RunDir | None = None
         self._end_status: int | None = None
         self._failure: str | None = None
@@ -317,7 +336,15 @@ class BridgeEpisode:
         cfg, lay = self.cfg, self.lay
         try:
             self._rd = self._stack.enter_context(run_dir(cfg, self.race))
-            self._sock = self._stack.enter_context(BridgeSocket())
+            link: dict[str, Any]
+            if self.protocol == "scr":
+                port = free_udp_port()
+                angles = cfg.sensors.track_angles_deg
+                self._sock = self._stack.enter_context(ScrClientSocket(port, angles))
+                link = {"scr_port": port, "scr_wait_s": cfg.timeouts.startup_s}
+            else:
+                self._sock = self._stack.enter_context(BridgeSocket())
+                link = {"port": self._sock.port}
             car = (
                 robot_car(cfg.system.data_dir, cfg.expert.module, cfg.expert.index)
                 if self.expert
@@ -326,11 +353,12 @@ class BridgeEpisode:
             settings = settings_from_config(
                 cfg,
                 self._rd.summary,
-                port=self._sock.port,
                 host=expert_from_config(cfg, lay) if self.expert else None,
                 max_distance_m=self.max_distance,
                 max_time_s=self.max_time,
                 seed=self.seed,
+                log_csv=self.robot_log,
+                **link,
             )
             prepare(self._rd, lay, self.race, car, settings)
             self._proc = self._stack.enter_context(TorcsProcess(cfg, lay, self._rd))
@@ -361,6 +389,14 @@ class BridgeEpisode:
         assert self._proc is not None, "use BridgeEpisode as a context manager"
         self._proc.start()
         self._deadline = self._proc.started + self.cfg.timeouts.episode_s
+        if isinstance(self._sock, ScrClientSocket):
+            proc = self._proc
+            try:
+                self._sock.identify(self.cfg.timeouts.startup_s, lambda: proc.poll() is None)
+            except SimulatorError as exc:
+                self._failure = f"{exc}; console: {proc.console_tail()}"
+                self._finalize()
+                return None
         return self._next(self.cfg.timeouts.startup_s)
 
     def act(self, action: Any) -> Observation | None:
@@ -384,7 +420,7 @@ class BridgeEpisode:
         if self.n > 0:  # the action the car got at the previous tick
             self.values[self.n - 1, V_PREV_APPLIED:] = msg.values[V_PREV_APPLIED:]
         if msg.event == EVENT_END:
-            self._end_status = msg.status
+            self._end_status = msg.status if msg.status >= 0 else None
             self.final = msg.values.copy()
             self._finalize()
             return None
@@ -403,7 +439,7 @@ class BridgeEpisode:
         if self._failure is None:
             try:
                 self._proc.wait(10.0)
-                status, reason = _finish(self._proc, self._rd.summary, self._end_status)
+                status, reason = episode_status(self._proc, self._rd.summary, self._end_status)
             except SimulatorFailedError as exc:
                 reason = str(exc)
         else:
@@ -437,15 +473,25 @@ def run_episode(
     episode: int = 0,
     log_csv: Path | None = None,
     cfg: TorcsConfig | None = None,
+    protocol: str = "binary",
 ) -> EpisodeLog:
     """Drive ``policy`` (``policy(obs) -> action``, see :mod:`pernn.torcs.policies`) for one
     episode on ``track`` and return its log, with every tick in ``log.values``.
 
     ``expert=True`` also runs the stock-robot expert on the same car: ``obs.expert`` is then its
     action at each tick and the logged action columns hold it (DAgger-style labelling), while
-    the car does what the policy says. ``log_csv`` additionally writes the SCR-style CSV."""
+    the car does what the policy says. ``log_csv`` additionally writes the SCR-style CSV.
+    ``protocol="scr"`` drives as an SCR client (:mod:`pernn.torcs.scrproto`)."""
     with BridgeEpisode(
-        track, scenario, seed, max_distance, max_time, expert=expert, episode=episode, cfg=cfg
+        track,
+        scenario,
+        seed,
+        max_distance,
+        max_time,
+        expert=expert,
+        episode=episode,
+        cfg=cfg,
+        protocol=protocol,
     ) as ep:
         obs = ep.start()
         while obs is not None:
@@ -457,7 +503,7 @@ def run_episode(
 
 
 def _receive(
-    sock: BridgeSocket, proc: TorcsProcess, silence_limit: float, deadline: float
+    sock: BridgeSocket | ScrClientSocket, proc: TorcsProcess, silence_limit: float, deadline: float
 ) -> Message:
     """The next message; SimulatorFailedError (after killing the group) on a crash, a hang or
     the episode's wall-time limit."""

@@ -86,3 +86,14 @@ def no_orphans(torcs_cfg: TorcsConfig, session_runs: Path):
     for path in (set(runs.iterdir()) if runs.exists() else set()) - before:
         shutil.rmtree(path, ignore_errors=True)
     assert not left, f"simulator processes left behind: {left}"
+
+
+@pytest.fixture
+def simulators(session_runs: Path):
+    """``simulators(wait=0)``: this session's running simulators (pid, command line), after
+    waiting up to ``wait`` seconds for them to go."""
+
+    def listing(wait: float = 0.0) -> list[tuple[int, str]]:
+        return wait_gone(session_runs, wait) if wait else torcs_processes(session_runs)
+
+    return listing
