@@ -470,10 +470,22 @@ collect_torcs:                    # expert demonstrations (stage collect_torcs, 
 
 # === TORCS steering case study (docs/steering.md) =================================================
 # raw logs -> ingest -> validate -> clean -> split (features, labels, tracks) -> train -> live
-# evaluation in real TORCS -> report. Seeds and budgets are set by the active profile (profiles:).
+# evaluation in real TORCS -> report. The values here run (quick budgets); profiles/paper.yaml has the paper's.
 ingest_torcs:
   sources:                        # <scenario>/<track>/episode-<k>.<csv|parquet> under each path
     - {path: data/raw/torcs, format: scr_csv}   # collect_torcs: authors' 79-column CSV + manifest
+    # Logs of another group (scr_csv; docs/steering.md, "Raw data and ingest"), e.g.
+    # - path: data/raw/course
+    #   format: scr_csv
+    #   columns: {steer: steering, speedX: speed}  # canonical name -> their column (as
+    #                                  # flux_sites.<site>.columns); unmapped canonical columns
+    #                                  # are looked up by the authors' or canonical name; what
+    #                                  # is not found is absent: NaN, listed in the metrics
+    #   # or, header-less, one canonical name / group / null per field, by position:
+    #   # columns: [accel, brake, steer, speedX, trackPos, angle, track]
+    #   scenario: D1                   # when the files are not under <scenario>/
+    #   track: g-track-1               # when they are not under <track>/
+    #   category: road                 # when no manifest.csv or installed TORCS track says
   workers: 2                      # files read in parallel
 
 validate_torcs:                   # Great Expectations on the canonical table (docs/steering.md)

@@ -1,4 +1,5 @@
-"""ingest_torcs: raw TORCS driving logs (SCR-style CSVs, bridge logs) -> one canonical table."""
+"""ingest_torcs: raw TORCS driving logs (SCR-style CSVs, ours or, through a column map in
+params, other groups'; bridge logs) -> one canonical table."""
 
 from __future__ import annotations
 

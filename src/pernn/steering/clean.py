@@ -15,23 +15,80 @@ after_damage        the tick at which damage first exceeds ``damage_points`` and
 ==================  ==========================================================================
 
 The report counts, per rule, the rows it flags and the rows it drops (not already dropped by an
-earlier rule), overall and per scenario.
+earlier rule), overall and per scenario. A rule whose columns some logs did not record (foreign
+logs, see :mod:`pernn.steering.ingest`) is an error naming them and the source
+(:data:`NEEDS`), never a rule applied to NaN.
+
+Run by hand (``pernn steering clean``, ``pipelines/clean_torcs.py``), the stage first checks the
+validation outcome (:func:`require_validated`): it cleans only the table that validate_torcs
+passed, as the DVC pipeline's order does.
 """
 
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from pernn import io
+from pernn.errors import DataError
 from pernn.steering import columns as sc
 from pernn.steering.config import CleanConfig
+from pernn.steering.validate import table_digest
 
 log = logging.getLogger(__name__)
 
 RULES = ("start_transient", "off_track", "stuck_reversing", "after_damage")
+NEEDS: dict[str, list[str]] = {
+    "start_transient": [sc.TIME],
+    "off_track": [sc.TRACK_POS, *sc.TRACK_FINDERS],
+    "stuck_reversing": [sc.TIME, sc.SPEED_X, "gear", sc.ANGLE],
+    "after_damage": [sc.DAMAGE],
+}
+"""The columns each rule reads."""
+
+
+def require_validated(inp: Path, outcome: Path, df: pd.DataFrame | None = None) -> None:
+    """A :class:`DataError` unless ``outcome`` (validate_torcs' JSON report) says that the
+    table in ``inp`` (or ``df``, read from it) passed validation: no outcome, a failed one, or
+    one for another table (its ``table_digest`` differs) is refused."""
+    if not Path(outcome).exists():
+        raise DataError(
+            inp,
+            f"not validated: no validation outcome {outcome}",
+            expected="`pernn steering validate` (validate_torcs) first",
+        )
+    rep = io.read_json(outcome)
+    if not rep.get("success", False):
+        failed = [
+            k
+            for k, c in rep.get("checks", {}).items()
+            if c.get("severity") == "critical" and not c.get("success", True)
+        ]
+        n = len(failed)
+        which = f" ({n} critical check{'s' if n != 1 else ''}: {', '.join(failed[:5])})"
+        raise DataError(
+            inp,
+            f"validation failed{which if n else ''}; clean_torcs cleans only a table that passed",
+            expected=f"a table that passes `pernn steering validate` (see {outcome})",
+        )
+    if "table_digest" not in rep:
+        raise DataError(
+            inp,
+            f"the validation outcome {outcome} does not say which table it checked (written "
+            "before validate_torcs recorded a table digest)",
+            expected="`pernn steering validate` on this table first",
+        )
+    if rep["table_digest"] != table_digest(io.read_parquet(inp) if df is None else df):
+        raise DataError(
+            inp,
+            f"the validation outcome {outcome} is for another table (the table changed since, "
+            "or it was validated elsewhere)",
+            expected="`pernn steering validate` on this table first",
+        )
 
 
 def rule_masks(df: pd.DataFrame, cfg: CleanConfig) -> dict[str, np.ndarray]:
@@ -59,6 +116,7 @@ def rule_masks(df: pd.DataFrame, cfg: CleanConfig) -> dict[str, np.ndarray]:
 
 def clean(df: pd.DataFrame, cfg: CleanConfig) -> tuple[pd.DataFrame, dict[str, Any]]:
     """The kept rows (original ``tick`` numbers kept) and the report."""
+    sc.require_recorded(df, NEEDS, "clean_torcs", verb="apply the rules")
     masks = rule_masks(df, cfg)
     dropped = np.zeros(len(df), dtype=bool)
     scen = df[sc.SCENARIO].astype(str).to_numpy()

@@ -17,6 +17,7 @@ CLEAN = Path("data/interim/torcs/clean.parquet")
 PROCESSED = Path("data/processed/steering")
 METRICS = Path("metrics/steering")
 SPLIT = METRICS / "data" / "split.json"
+VALIDATION = METRICS / "data" / "validation.json"
 
 
 @app.command()
@@ -35,17 +36,19 @@ def validate() -> None:
     """Great Expectations checks of the ingested table (critical failures stop)."""
     from pernn.steering.stages import run_validate
 
-    d = METRICS / "data"
-    r = run_validate(None, INGESTED, d / "validation.json", d / "validation.md")
+    r = run_validate(None, INGESTED, VALIDATION, VALIDATION.with_suffix(".md"))
     typer.echo(f"validation passed: {r['n_checks']} checks, {r['n_warnings']} warnings")
 
 
 @app.command()
 @stage
 def clean() -> None:
-    """Drop start transients, off-track, stuck/reversing and damaged ticks."""
+    """Drop start transients, off-track, stuck/reversing and damaged ticks (only from a table
+    that passed `pernn steering validate`)."""
+    from pernn.steering.clean import require_validated
     from pernn.steering.stages import run_clean
 
+    require_validated(INGESTED, VALIDATION)
     r = run_clean(None, INGESTED, CLEAN, METRICS / "data" / "clean.json")
     typer.echo(f"kept {r['rows_out']} of {r['rows_in']} rows")
 

@@ -18,9 +18,11 @@ O_9, O_10 are the sectors [-110, -100), [-100, -90) and [-90, -80) deg, i.e. to 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
-from pernn.errors import ConfigError
+import pandas as pd
+
+from pernn.errors import ConfigError, DataError
 from pernn.torcs import scr
 
 # --- identifiers added by the ingest (one row per tick) ------------------------------------
@@ -37,6 +39,10 @@ LAP = "lap"  # laps completed at this tick
 NOISE = "steer_noise_std"  # steering noise the expert's car drove with (labels stay clean)
 
 ID_COLUMNS = (SOURCE, FORMAT, SCENARIO, TRACK, CATEGORY, EPISODE, EPISODE_ID, TICK)
+
+ABSENT_ATTR = "absent_columns"
+"""Key of ``table.attrs`` (kept in the parquet files): source folder -> the columns its logs did
+not record (NaN in the table), as ingest_torcs found them; absent when every log has all."""
 
 _VECTOR_PREFIX = {"opponents": "opponents", "track": "track", "wheelSpinVel": "wheelSpinVel"}
 _ACTION_NAMES = {"accel": "accel", "brake": "brake", "clutch": "clutch", "gear": "gear_cmd"}
@@ -133,3 +139,135 @@ def opponent_sector_deg(k: int) -> tuple[float, float]:
     """
     lo = -190.0 + 10.0 * k
     return lo, lo + 10.0
+
+
+# --- foreign logs: column maps and columns some logs did not record ------------------------
+def column_map(spec: Mapping[str, str], where: str) -> dict[str, str]:
+    """A source's map ``{canonical name: column in the file}``, checked: the keys must be
+    canonical SCR columns (:data:`SCR_NAMES`), no file column may feed two of them."""
+    unknown = sorted(set(spec) - set(INDEX))
+    if unknown:
+        raise ConfigError(
+            f"params.yaml: {where}: unknown names {unknown}; the keys are the canonical SCR "
+            f"columns ({', '.join(SCR_NAMES[:3])}, track_1, ..., steer), the values the "
+            "file's columns"
+        )
+    values = list(spec.values())
+    twice = sorted({v for v in values if values.count(v) > 1})
+    if twice:
+        raise ConfigError(f"params.yaml: {where}: file columns mapped twice: {twice}")
+    return {c: spec[c] for c in SCR_NAMES if c in spec}
+
+
+def column_positions(spec: Sequence[str | None], where: str) -> list[str | None]:
+    """A header-less source's fields, in order: a canonical column, a sensor group (its columns
+    in sensor order, e.g. ``track`` = the 19 finders) or ``None`` (a field to skip).
+
+    >>> column_positions(["steer", None, "wheelSpinVel"], "x")
+    ['steer', None, 'wheelSpinVel_1', 'wheelSpinVel_2', 'wheelSpinVel_3', 'wheelSpinVel_4']
+    """
+    out: list[str | None] = []
+    for item in spec:
+        if item is None:
+            out.append(None)
+        elif item in GROUPS:
+            out += GROUPS[item]
+        elif item in INDEX:
+            out.append(item)
+        else:
+            raise ConfigError(
+                f"params.yaml: {where}: unknown name {item!r}; use a canonical SCR column "
+                f"({', '.join(SCR_NAMES[:3])}, ...), a group ({', '.join(GROUPS)}) or null"
+            )
+    named = [c for c in out if c is not None]
+    twice = sorted({c for c in named if named.count(c) > 1})
+    if twice:
+        raise ConfigError(f"params.yaml: {where}: columns listed twice: {twice}")
+    return out
+
+
+def compact(cols: Sequence[str]) -> str:
+    """Column names for a message, a complete sensor group shortened.
+
+    >>> compact(["angle", *TRACK_FINDERS, "rpm"])
+    'angle, track_1..19, rpm'
+    """
+    out: list[str] = []
+    done: set[str] = set()
+    for c in cols:
+        if c in done:
+            continue
+        group = next((g for g in GROUPS.values() if c in g and set(g) <= set(cols)), None)
+        if group is not None:
+            out.append(f"{group[0]}..{group[-1].rsplit('_', 1)[1]}")
+            done |= set(group)
+        else:
+            out.append(c)
+            done.add(c)
+    return ", ".join(out)
+
+
+def unrecorded(df: pd.DataFrame, cols: Sequence[str]) -> dict[str, list[str]]:
+    """The columns of ``cols`` that some logs in ``df`` did not record: column -> where (the
+    source folders ingest_torcs named in ``df.attrs``, else the files in which the column has no
+    value at all). A column the table does not have is unrecorded everywhere."""
+    absent: Mapping[str, Sequence[str]] = df.attrs.get(ABSENT_ATTR) or {}
+    out: dict[str, list[str]] = {}
+    for c in cols:
+        if c not in df.columns:
+            out[c] = ["the table (no such column)"]
+    present = list(dict.fromkeys(c for c in cols if c in df.columns))
+    if not present or not len(df):
+        return out
+    suspects = [c for c in present if df[c].hasnans]
+    if not suspects:
+        return out
+    if SOURCE in df.columns:
+        empty = df[suspects].isna().groupby(df[SOURCE].astype(str).to_numpy()).all()
+    else:
+        empty = df[suspects].isna().all().to_frame("the table").T
+    for c in suspects:
+        files = [str(f) for f in empty.index[empty[c].to_numpy()]]
+        if files:
+            sources = [s for s, missing in absent.items() if c in missing]
+            out[c] = sources or files
+    return {c: out[c] for c in cols if c in out}
+
+
+def by_place(missing: Mapping[str, Sequence[str]]) -> list[str]:
+    """Examples for a message from :func:`unrecorded`'s answer: the places, each with its
+    columns when the places lack different ones."""
+    where: dict[str, list[str]] = {}
+    for c, places in missing.items():
+        for place in places:
+            where.setdefault(place, []).append(c)
+    if len({tuple(cs) for cs in where.values()}) <= 1:
+        return list(where)
+    return [f"{place}: {compact(cs)}" for place, cs in where.items()]
+
+
+def require_recorded(
+    df: pd.DataFrame,
+    needs: Mapping[str, Sequence[str]],
+    stage: str,
+    *,
+    verb: str = "compute",
+    expected: str = "logs that record them (map their columns in "
+    "ingest_torcs.sources[].columns), or leave such logs out",
+    file: str | None = None,
+) -> None:
+    """A :class:`DataError` when a column that ``stage`` needs was not recorded by some logs:
+    ``needs`` maps what the stage computes (e.g. ``"the empty_road mask"``) to its columns.
+    The message names what cannot be computed, the columns and the sources (or files)."""
+    wanted = list(dict.fromkeys(c for cols in needs.values() for c in cols))
+    missing = unrecorded(df, wanted)
+    if not missing:
+        return
+    what = [name for name, cols in needs.items() if any(c in missing for c in cols)]
+    raise DataError(
+        file,
+        f"{stage} cannot {verb} {', '.join(what)} without {compact(list(missing))}, which "
+        "these logs did not record",
+        examples=by_place(missing),
+        expected=expected,
+    )

@@ -25,10 +25,20 @@ class SourceConfig:
     """A folder of raw logs laid out ``<scenario>/<track>/episode-<k>.<csv|parquet>``:
     ``scr_csv`` = SCR-style CSVs (the authors' 79 columns, exact headers; an optional
     ``manifest.csv`` from collect_torcs adds the steering-noise level), ``bridge`` = the
-    bridge's own tick logs (:func:`pernn.steering.ingest.write_bridge_log`)."""
+    bridge's own tick logs (:func:`pernn.steering.ingest.write_bridge_log`).
+
+    Logs of other groups (``scr_csv`` only, see :mod:`pernn.steering.ingest`): ``columns``
+    maps canonical names to the file's columns (``{speedX: speed}``; unmapped columns are
+    looked up by the authors' or the canonical name, those not found are recorded as absent),
+    or lists one canonical name (or group, or null) per field of a header-less file;
+    ``scenario`` / ``track`` / ``category`` name what the folder layout does not."""
 
     path: Path
     format: SourceFormat = "scr_csv"
+    columns: dict[str, str] | tuple[str | None, ...] | None = None  # None: the authors' 79
+    scenario: str | None = None  # every file's scenario: no <scenario>/ folder level
+    track: str | None = None  # every file's track: no <track>/ folder level
+    category: str | None = None  # road | dirt | oval of every file (else manifest / TORCS)
 
 
 @dataclass(frozen=True)

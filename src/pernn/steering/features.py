@@ -19,6 +19,12 @@ range; the PINN's per-row physics mask), ``is_d1`` / ``is_d2`` by scenario.
 **Scenario categories** (the paper's intermediate-variable analysis) are boolean expressions
 over the paper's 1-based sensor numbers, ``R_k = track_k`` and ``O_k = opponents_k``
 (:mod:`pernn.steering.columns`), e.g. ``R10 > R8 + 20 and O10 > O8 + 20``.
+
+**Columns some logs did not record** (foreign logs, :mod:`pernn.steering.ingest`): every column
+the features, the labels, the masks, the steering label and the categories read must be
+recorded by every log, and the features must have no missing value; otherwise
+:func:`split_tables` raises a :class:`~pernn.errors.DataError` naming what it cannot compute,
+the columns and the sources (:func:`needed_columns`), never an all-NaN model input.
 """
 
 from __future__ import annotations
@@ -65,6 +71,29 @@ def heuristic_labels(
     chosen = cand & (score == score.min(axis=1, keepdims=True))
     theta = (chosen * a).sum(axis=1) / chosen.sum(axis=1)
     return theta, top[:, 0]
+
+
+def _sensors(text: str) -> list[str]:
+    """The columns a category expression reads (``R10 > R8`` -> ``track_10``, ``track_8``)."""
+    return [
+        sc.paper_r(int(k)) if kind == "R" else sc.paper_o(int(k))
+        for kind, k in re.findall(r"\b([RO])(\d+)\b", text)
+    ]
+
+
+def needed_columns(features: Sequence[str], cfg: SplitConfig) -> dict[str, list[str]]:
+    """What split_steering computes -> the columns it reads."""
+    needs = {
+        "the model inputs (split_steering.features)": list(features),
+        "the steering label": [sc.STEER],
+        "the heuristic labels (theta, lookahead)": list(sc.TRACK_FINDERS),
+        "the empty_road mask": list(sc.OPPONENTS),
+    }
+    if cfg.categories:
+        needs["the scenario categories (split_steering.categories)"] = list(
+            dict.fromkeys(c for text in cfg.categories.values() for c in _sensors(text))
+        )
+    return needs
 
 
 def _expression(text: str) -> str:
@@ -184,9 +213,24 @@ def split_tables(
 ) -> tuple[dict[str, pd.DataFrame], dict[str, Any]]:
     """The train (pool), val and test tables and the split report."""
     features = sc.expand_features(cfg.features)
-    missing = [c for c in features if c not in df.columns]
-    if missing:
-        raise DataError(None, f"feature columns missing from the table: {missing[:5]}")
+    sc.require_recorded(
+        df,
+        needed_columns(features, cfg),
+        "split_steering",
+        expected="logs that record them, or split_steering.features and categories that do "
+        "not use them",
+    )
+    cols = [c for c in features if df[c].hasnans]
+    if cols:
+        rows = np.flatnonzero(df[cols].isna().any(axis=1).to_numpy())
+        raise DataError(
+            None,
+            "missing values in model inputs",
+            column=sc.compact(cols),
+            n_rows=len(rows),
+            examples=[f"{df[sc.EPISODE_ID].iloc[i]} tick {df[sc.TICK].iloc[i]}" for i in rows[:5]],
+            expected="a value in every feature column (validate_torcs refuses missing values)",
+        )
     tracks = (
         df[[sc.TRACK, sc.CATEGORY]]
         .drop_duplicates()

@@ -9,6 +9,9 @@ naming the check, column, number of rows and examples) or a *warning* (reported 
 check                   what                                                   severity
 ======================  =====================================================  ==========
 table.rows              at least one row                                       critical
+columns.recorded        every sensor, action and the race clock recorded by    critical
+                        every log (ingest_torcs leaves what a foreign log
+                        lacks missing and records it; named with its source)
 schema.<col>            every canonical column exists; sensors are float64     critical
 missing.<col>           no missing value in any id, sensor or action column    critical
 ids.*                   scenario among the configured ones; category road,     critical
@@ -28,12 +31,19 @@ range.speed*, rpm, ..   plausible magnitudes (more than                        c
 
 Per-episode time steps and the finder checks run on derived columns (``_dt_next_s``,
 ``_finders_in_gap``, ``_finders_off``), as the flux validation does for its time grid.
+
+The report records a content hash of the table it checked (``table_digest``, see
+:func:`table_digest`): ``pernn steering clean`` cleans only a table whose validation passed
+(:func:`pernn.steering.clean.require_validated`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import math
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -53,10 +63,48 @@ ID_STRINGS = (sc.SOURCE, sc.SCENARIO, sc.TRACK, sc.CATEGORY, sc.EPISODE_ID)
 REQUIRED = (*sc.ID_COLUMNS, sc.TIME, sc.LAP, *sc.SCR_NAMES)
 
 
+@dataclass(frozen=True)
 class TorcsValidationReport(ChecksReport):
-    """The TORCS table's validation (the shared report, no extra fields)."""
+    """The TORCS table's validation: the shared report and the digest of the table checked."""
 
+    table_digest: str = ""
     stage: ClassVar[str] = "validate_torcs"
+
+    def _ident(self) -> dict[str, Any]:
+        return {"table_digest": self.table_digest}
+
+
+def table_digest(df: pd.DataFrame) -> str:
+    """sha256 over the column names, dtypes and every value of ``df`` (row order included;
+    ~1 s per million rows): the same for the same table however it was stored."""
+    h = hashlib.sha256(json.dumps([[str(c), str(t)] for c, t in df.dtypes.items()]).encode())
+    h.update(pd.util.hash_pandas_object(df, index=False).to_numpy().tobytes())
+    return h.hexdigest()
+
+
+def recorded_check(df: pd.DataFrame) -> Check:
+    """``columns.recorded``: the value columns some logs did not record (absent at ingest),
+    named with their sources (the check no expectation can make: it reads the ingest's
+    record in ``df.attrs``)."""
+    values = [sc.TIME, sc.LAP, *sc.SCR_NAMES]
+    missing = sc.unrecorded(df, values)
+    cols = [c for c in missing if c in df.columns]
+    if len(cols) < len(missing):
+        rows = len(df)
+    else:
+        rows = int(df[cols].isna().any(axis=1).sum()) if cols else 0
+    return Check(
+        id="columns.recorded",
+        expectation="pernn_columns_recorded",
+        severity="critical",
+        success=not missing,
+        column=sc.compact(list(missing)) if missing else None,
+        description="every sensor, action and race-clock column recorded by every log "
+        "(what a log lacks cannot be checked here nor used by clean_torcs and split_steering: "
+        "map it in ingest_torcs.sources[].columns, or leave such logs out)",
+        unexpected_count=rows if missing else 0,
+        examples=sc.by_place(missing),
+    )
 
 
 def derived_frame(df: pd.DataFrame) -> pd.DataFrame:
@@ -200,11 +248,13 @@ def validate_table(
 ) -> TorcsValidationReport:
     """Run every check (does not raise; see :func:`raise_on_critical`)."""
     frame = derived_frame(df)
-    checks = [
+    checks = [recorded_check(df)] + [
         _name_finders(c, df, cfg.n_examples)
         for c in run_specs(frame, build_specs(frame, cfg), cfg.n_examples)
     ]
-    report = TorcsValidationReport(source, len(df), checks, column_stats(df))
+    report = TorcsValidationReport(
+        source, len(df), checks, column_stats(df), table_digest=table_digest(df)
+    )
     log_warnings(report, log)
     return report
 
@@ -224,8 +274,6 @@ def _name_finders(check: Check, df: pd.DataFrame, n: int) -> Check:
         ep = df[sc.EPISODE_ID].iloc[i] if sc.EPISODE_ID in df else "?"
         tick = df[sc.TICK].iloc[i] if sc.TICK in df else i
         examples.append(f"{ep} tick {tick}: {col} = {float(f[col].iloc[i]):g}")
-    from dataclasses import replace
-
     return replace(check, column=", ".join(cols), examples=examples)
 
 

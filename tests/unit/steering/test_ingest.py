@@ -80,7 +80,8 @@ def test_stripped_and_missing_headers_are_read_by_position(tmp_path):
     f.write_text("\n".join([",".join(c.strip() for c in scr.COLUMNS), *lines[1:]]) + "\n")
     g = root / "D2/dirt-1/episode-000.csv"
     g.write_text("\n".join(g.read_text().splitlines()[1:]) + "\n")
-    assert header_kind(f) == "stripped" and header_kind(g) == "none"
+    assert header_kind(scr.read_raw(f)) == "stripped"
+    assert header_kind(scr.read_raw(g)) == "none"
     table, report = ingest_fixtures(root)
     assert report["headers"] == {"exact": 1, "stripped": 1, "none": 1}
     assert len(table) == 360
