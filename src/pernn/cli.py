@@ -25,6 +25,16 @@ def main() -> None:
 
 
 @app.command()
+def numerics() -> None:
+    """The pinned numerical set-up in effect (CPU code paths, thread counts; pernn.numerics)."""
+    import json
+
+    from pernn.numerics import describe
+
+    typer.echo(json.dumps(describe(), indent=2))
+
+
+@app.command()
 def version() -> None:
     """Print the package version."""
     from pernn import __version__

@@ -25,6 +25,7 @@ CORE = {
     "logs",
     "metrics",
     "nn",
+    "numerics",
     "overrides",
     "progress",
     "report",

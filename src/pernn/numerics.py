@@ -1,0 +1,112 @@
+"""The pinned numerical set-up: the CPU code paths and thread counts the committed results were
+made with, whatever the host's environment says, on any x86-64 machine with AVX2.
+
+Applied once, when ``pernn`` is imported (``pernn/__init__.py``), so every stage, test,
+benchmark and worker process shares it (spawned workers inherit the environment and import
+``pernn`` again). It sets, before numpy and torch load their libraries:
+
+- ``ATEN_CPU_CAPABILITY=avx2``: torch's own kernels (elementwise maths, reductions) use their
+  AVX2 versions, also on AVX-512 processors, which would otherwise pick AVX-512 ones;
+- ``MKL_CBWR`` removed: MKL (torch's BLAS) uses its default dispatch, the one the committed
+  models were trained with (see below);
+- ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` = 2: thread counts
+  fixed instead of taken from the machine (the default is its core count; this project's
+  machines have 2). torch's training threads are set per stage (``train.threads``), and the
+  live-evaluation workers run with 1 (``pernn.steering.live``).
+
+On this project's machines (AMD EPYC, AVX2, no AVX-512) these values give bit-identical results
+to the unpinned defaults (an NEE model's five seeds retrained: every validation metric equal),
+so pinning changed no committed result.
+
+Not pinned, and why:
+- **MKL's kernels.** ``MKL_CBWR`` (MKL's conditional numerical reproducibility) would make MKL
+  take the same branch on Intel and AMD processors, but *any* value of it, ``AUTO`` included,
+  changes float32 results here in the 5th digit (tests/unit/steering/test_models.py's numpy
+  twin sees it), i.e. it is not the branch the committed models came from. Pinning it means
+  retraining every network; until then a processor whose MKL dispatch differs (an AVX-512
+  Xeon) gives other last digits in the trained networks, and from there in the steering
+  evaluation (its live episodes amplify them), while NEE training (1 thread) has matched
+  across the machines tried.
+- ``OPENBLAS_CORETYPE`` (numpy's and scipy's OpenBLAS kernel): on some processors the
+  environment sets it because older OpenBLAS builds compute wrong results there, and it must not
+  be overridden. The flux stages absorb what differs instead: their tables are written at a
+  stated precision (``pernn.io.stable``).
+- A processor without AVX2 runs torch's SSE paths and gives different last digits.
+
+``PERNN_NUMERICS=host`` keeps the host's values (for a benchmark of the unpinned defaults).
+``pernn numerics`` prints what is in effect.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+from typing import Any
+
+PINNED: dict[str, str] = {
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "OMP_NUM_THREADS": "2",
+    "OPENBLAS_NUM_THREADS": "2",
+    "MKL_NUM_THREADS": "2",
+}
+UNSET = ("MKL_CBWR",)
+SWITCH = "PERNN_NUMERICS"
+
+
+def pinned() -> bool:
+    return os.environ.get(SWITCH, "pinned") != "host"
+
+
+def pin_environment() -> list[str]:
+    """Set :data:`PINNED` in ``os.environ`` (overriding the host's values unless
+    ``PERNN_NUMERICS=host``). numpy's BLAS threads are also limited at run time when numpy was
+    loaded first; torch's kernel choice cannot be changed once torch is loaded: the names that
+    came too late are returned, and a warning says so."""
+    if not pinned():
+        return []
+    late = []
+    for name, value in PINNED.items():
+        if os.environ.get(name) == value:
+            continue
+        os.environ[name] = value
+        if "torch" in sys.modules and name == "ATEN_CPU_CAPABILITY":
+            late.append(name)
+    for name in UNSET:
+        if os.environ.pop(name, None) is not None and "torch" in sys.modules:
+            late.append(name)
+    if "numpy" in sys.modules:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(int(PINNED["OPENBLAS_NUM_THREADS"]), user_api="blas")
+    if late:
+        warnings.warn(
+            f"pernn: torch was imported before pernn, so {', '.join(late)} could not pin its "
+            "CPU code path; import pernn first (see pernn.numerics)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return late
+
+
+def describe() -> dict[str, Any]:
+    """What is in effect: the environment, torch's kernels and thread counts, the BLAS
+    libraries loaded (threadpoolctl)."""
+    import numpy  # noqa: F401  (so that its BLAS shows up)
+    import torch
+    from threadpoolctl import threadpool_info
+
+    return {
+        "pinned": pinned(),
+        "env": {k: os.environ.get(k) for k in (*PINNED, *UNSET, "OPENBLAS_CORETYPE")},
+        "torch": {
+            "version": torch.__version__,
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "threads": torch.get_num_threads(),
+            "deterministic": torch.are_deterministic_algorithms_enabled(),
+        },
+        "blas": [
+            {k: lib.get(k) for k in ("internal_api", "version", "architecture", "num_threads")}
+            for lib in threadpool_info()
+        ],
+    }

@@ -1,0 +1,122 @@
+"""The pinned numerical set-up (pernn.numerics): a host environment that would change torch's
+CPU code path or thread counts is neutralised by importing pernn, in worker processes too, and
+the numbers then come out the same."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from pernn.numerics import PINNED, SWITCH, UNSET
+
+# a host that asks for torch's generic kernels, MKL's SSE2 path and 7 threads
+HOSTILE = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "COMPATIBLE", "OMP_NUM_THREADS": "7"}
+
+PROBE = textwrap.dedent(
+    """
+    import hashlib, json, os, sys
+    {first}
+    import torch
+
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    x = torch.randn(256, 65)
+    net = torch.nn.Sequential(torch.nn.Linear(65, 64), torch.nn.Tanh(), torch.nn.Linear(64, 2))
+    y = net(x)
+    y.pow(2).sum().backward()
+    h = hashlib.sha256()
+    for t in (y, torch.exp(x), net[0].weight.grad):
+        h.update(t.detach().numpy().tobytes())
+    print(json.dumps({{
+        "hash": h.hexdigest(),
+        "capability": torch.backends.cpu.get_cpu_capability(),
+        "env": {{k: os.environ.get(k) for k in {names!r}}},
+        "unset": {{k: os.environ.get(k) for k in {unset!r}}},
+    }}))
+    """
+)
+
+
+def probe(env: dict[str, str], first: str = "import pernn") -> dict:
+    code = PROBE.format(first=first, names=list(PINNED), unset=list(UNSET))
+    drop = {*PINNED, *UNSET, SWITCH}
+    full = {k: v for k, v in os.environ.items() if k not in drop} | env
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=full,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def avx2() -> bool:
+    with open("/proc/cpuinfo") as f:
+        return " avx2 " in f.read()
+
+
+@pytest.mark.skipif(not avx2(), reason="the pinned path is AVX2; this CPU has none")
+def test_a_hostile_host_environment_is_neutralised_and_the_numbers_agree():
+    clean = probe({})
+    hostile = probe(HOSTILE)
+    assert hostile["env"] == PINNED and clean["env"] == PINNED
+    assert hostile["unset"] == {"MKL_CBWR": None}
+    assert hostile["capability"] == clean["capability"] == "AVX2"
+    assert hostile["hash"] == clean["hash"]
+    # the pin is what makes them agree: the host's own choice gives other last bits
+    unpinned = probe({**HOSTILE, SWITCH: "host"})
+    assert unpinned["capability"] == "DEFAULT" and unpinned["env"]["OMP_NUM_THREADS"] == "7"
+    assert unpinned["hash"] != clean["hash"]
+
+
+def test_worker_processes_get_the_pinned_set_up(tmp_path):
+    """A spawned worker (as the tuning and live-evaluation pools start theirs) runs with the
+    pinned environment and kernels, even when the parent's host asked for others."""
+    code = textwrap.dedent(
+        """
+        import json, multiprocessing as mp
+        import pernn
+
+        def job(_):
+            import torch
+            from pernn.numerics import describe
+            d = describe()
+            return {"env": d["env"], "capability": torch.backends.cpu.get_cpu_capability()}
+
+        if __name__ == "__main__":
+            with mp.get_context("spawn").Pool(1) as pool:
+                print(json.dumps(pool.map(job, [0])[0]))
+        """
+    )
+    script = tmp_path / "spawn_probe.py"  # spawn re-imports the main module: a real file
+    script.write_text(code)
+    env = {k: v for k, v in os.environ.items() if k not in {*PINNED, *UNSET}} | HOSTILE
+    out = subprocess.run(
+        [sys.executable, str(script)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert {k: got["env"][k] for k in PINNED} == PINNED and got["env"]["MKL_CBWR"] is None
+    if avx2():
+        assert got["capability"] == "AVX2"
+
+
+def test_torch_imported_first_is_reported():
+    code = "import warnings; warnings.simplefilter('error'); import torch; import pernn"
+    env = {k: v for k, v in os.environ.items() if k not in PINNED}
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode != 0
+    assert "torch was imported before pernn" in r.stderr and "ATEN_CPU_CAPABILITY" in r.stderr
