@@ -221,6 +221,7 @@ stages:
       - pipelines/ingest_torcs.py
       - src/pernn/steering/ingest.py
       - src/pernn/steering/columns.py
+      - src/pernn/steering/config.py   # the sources' column maps
       - src/pernn/torcs/scr.py
       - data/raw/torcs
     params:
@@ -238,6 +239,7 @@ stages:
     deps:
       - pipelines/validate_torcs.py
       - src/pernn/steering/validate.py
+      - src/pernn/steering/columns.py
       - src/pernn/checks.py
       - data/interim/torcs/ingested.parquet
     params:
@@ -256,6 +258,8 @@ stages:
     deps:
       - pipelines/clean_torcs.py
       - src/pernn/steering/clean.py
+      - src/pernn/steering/columns.py
+      - src/pernn/steering/validate.py  # the validation outcome's table digest
       - data/interim/torcs/ingested.parquet
       - metrics/steering/data/validation.json   # runs after (and only if) validation passed
     params:
@@ -384,6 +388,7 @@ stages:
         --out results/steering/${item} --metrics metrics/steering/eval/${item}.json
       deps:
         - pipelines/evaluate_steering.py
+        - src/pernn/steering/stages.py   # run_evaluate
         - src/pernn/steering/live.py
         - src/pernn/steering/evaluate.py
         - src/pernn/steering/control.py
@@ -418,6 +423,7 @@ stages:
       --metrics metrics/steering/eval/expert.json
     deps:
       - pipelines/evaluate_steering.py
+      - src/pernn/steering/stages.py   # run_evaluate
       - src/pernn/steering/live.py
       - src/pernn/steering/evaluate.py
       - src/pernn/steering/control.py
@@ -499,6 +505,7 @@ stages:
         --out results/steering_dagger/${item} --metrics metrics/steering/eval_dagger/${item}.json
       deps:
         - pipelines/evaluate_steering.py
+        - src/pernn/steering/stages.py   # run_evaluate
         - src/pernn/steering/live.py
         - src/pernn/steering/evaluate.py
         - src/pernn/steering/control.py
