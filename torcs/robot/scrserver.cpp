@@ -146,7 +146,7 @@ std::string scrSensorMessage(const double *v, const double *focus, bool extras) 
     appendGroup(s, "trackPos", v + V_TRACK_POS, 1);
     appendGroup(s, "wheelSpinVel", v + V_WHEEL_SPIN, PNB_N_WHEELS);
     appendGroup(s, "z", v + V_Z, 1);
-    if (extras) appendGroup(s, "pernnExtras", v + V_TIME, PNB_N_VALUES - V_TIME);
+    if (extras) appendGroup(s, "pernnExtras", v + V_ACCEL, PNB_N_VALUES - V_ACCEL);
     return s;
 }
 

@@ -17,7 +17,7 @@
  *   server -> client  "(angle ..)(curLapTime ..)(damage ..)(distFromStart ..)(distRaced ..)
  *                      (focus f1..f5)(fuel ..)(gear ..)(lastLapTime ..)(opponents o1..o36)
  *                      (racePos ..)(rpm ..)(speedX ..)(speedY ..)(speedZ ..)(track t1..t19)
- *                      (trackPos ..)(wheelSpinVel w1..w4)(z ..)"   [+ "(pernnExtras e1..e10)"]
+ *                      (trackPos ..)(wheelSpinVel w1..w4)(z ..)"   [+ "(pernnExtras e1..e15)"]
  *   client -> server  "(accel ..)(brake ..)(clutch ..)(gear ..)(steer ..)(focus ..)(meta ..)"
  *                     (gear 100 = let the robot shift, an extension for pernn's own policies;
  *                     meta 2 = stop the episode, ours too; fields a datagram lacks keep their
@@ -58,8 +58,9 @@ struct ScrActionProblems {
 void parseScrAction(const char *text, ScrAction &act, ScrActionProblems &problems);
 
 /* The sensor message of one tick from the robot's value vector and the 5 focus readings;
- * extras appends the 10 values after the CSV columns (time, laps, x, y, yaw, last applied
- * accel, brake, clutch, gear, steer). */
+ * extras appends the 15 values after the sensors, as the binary bridge has them: the logged
+ * action columns (a hosted expert's action: the labels; NaN without one), then time, laps, x,
+ * y, yaw and the action applied at the previous tick. */
 std::string scrSensorMessage(const double *values, const double *focus, bool extras);
 
 /* Parse the client's identification; false when text is not one. Fills the 19 angles (the

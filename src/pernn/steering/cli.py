@@ -150,11 +150,14 @@ def drive(
     track: Annotated[str, typer.Option(help="a TORCS track")],
     seed: Annotated[int, typer.Option(help="the model seed")] = 0,
     scenario: Annotated[str, typer.Option(help="a key of evaluate_steering.scenarios")] = "empty",
+    protocol: Annotated[
+        str, typer.Option(help="binary (the bridge) or scr (as an SCR client)")
+    ] = "binary",
 ) -> None:
     """One live episode with the shared controller; prints its metrics."""
     from pernn.steering.stages import drive_one
 
-    row = drive_one(None, model, seed, track, scenario)
+    row = drive_one(None, model, seed, track, scenario, protocol=protocol)
     typer.echo(
         f"{model} seed {seed} on {track} ({scenario}): {row['status']} after "
         f"{row['distance_m']:.0f} m, {row['laps']:.0f} laps, jerk {row['jerk_rad_s3']:.3g} "

@@ -166,6 +166,7 @@ class Harness:
     alpha: float
     steer_lock_rad: float
     angles_deg: tuple[float, ...]
+    protocol: str = "binary"  # how the driver talks to the robot: binary bridge or SCR text
 
 
 class TickLimit:
@@ -205,6 +206,7 @@ def live_episode(
         max_time=cfg.max_time_s,
         expert=True,
         cfg=h.tcfg,
+        protocol=h.protocol,
     )
     return ep, rec
 

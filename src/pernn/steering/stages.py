@@ -346,12 +346,14 @@ def harness(
     mcfg: scfg.MetricsConfig,
     split: Mapping[str, Any],
     steer_lock: float,
+    protocol: str = "binary",
 ) -> Any:
     from pernn.steering.live import Harness
 
     tcfg = _torcs(params)
     alpha = float(split["entropy_alpha_cmd"])
-    return Harness(cfg, tcfg, mcfg, alpha, steer_lock, tcfg.sensors.track_angles_deg)
+    angles = tcfg.sensors.track_angles_deg
+    return Harness(cfg, tcfg, mcfg, alpha, steer_lock, angles, protocol)
 
 
 def live_jobs(
@@ -573,8 +575,10 @@ def drive_one(
     scenario: str,
     models_root: Path = Path("models/steering"),
     split_report: Path = Path("metrics/steering/data/split.json"),
+    protocol: str = "binary",
 ) -> dict[str, Any]:
-    """One live episode of a trained model (or the expert) with the shared controller."""
+    """One live episode of a trained model (or the expert) with the shared controller, through
+    the binary bridge or as an SCR client (``protocol="scr"``: the same episode)."""
     from pernn.steering.control import expert_steer
     from pernn.steering.live import LiveJob, run_jobs
     from pernn.steering.policy import NetSteer, NumpyNet
@@ -590,7 +594,7 @@ def drive_one(
         steer = NetSteer(net, split["features"])
     job = LiveJob(model, seed, track, scenario)
     episodes, _traces, _speed = run_jobs(
-        [job], lambda _job: steer, harness(params, cfg, mcfg, split, steer_lock), False
+        [job], lambda _job: steer, harness(params, cfg, mcfg, split, steer_lock, protocol), False
     )
     return dict(episodes.iloc[0])
 

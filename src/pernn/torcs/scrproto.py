@@ -13,13 +13,13 @@ The exchange (SCR manual, Loiacono et al., arXiv:1304.1672):
   client's ``meta 1``).
 
 Our own policies can drive through this path too (:class:`ScrClientSocket`, used by
-``BridgeEpisode(protocol="scr")``). They ask for ``(pernn 1)`` extras at init, the values the
-binary bridge carries beyond the SCR sensors (race time, laps, x, y, yaw and the action applied
-at the previous tick) and, before ``***shutdown***``, the final state with ``(pernnEnd status)``
-as the binary end message has it; they use two extensions of the action: ``gear 100`` lets the
-robot shift and ``meta 2`` stops the episode. Numbers travel in their shortest round-trip form,
-so both paths give the policy the same doubles and the car the same commands: the same
-trajectory.
+``BridgeEpisode(protocol="scr")``). They ask for ``(pernn 1)`` extras at init: the values the
+binary bridge carries beyond the SCR sensors (a hosted expert's action, race time, laps, x, y,
+yaw and the action applied at the previous tick) and, before ``***shutdown***``, the final
+state with ``(pernnEnd status)`` as the binary end message has it. They use two extensions of
+the action: ``gear 100`` lets the robot shift and ``meta 2`` stops the episode. Numbers travel
+in their shortest round-trip form, so both paths give the policy the same doubles and the car
+the same commands: the same trajectory.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ from pernn.torcs.bridge import (
     EVENT_END,
     EVENT_OBS,
     N_VALUES,
-    V_TIME,
     Message,
     SimulatorFailedError,
 )
@@ -51,7 +50,7 @@ SHUTDOWN = "***shutdown***"
 RESTART = "***restart***"
 EXTRAS = "pernnExtras"
 END = "pernnEnd"
-N_EXTRAS = N_VALUES - V_TIME
+N_EXTRAS = N_VALUES - scr.N_SENSORS  # the action columns (expert labels), then the bridge's
 FOCUS = "focus"
 DATAGRAM = 1 << 16
 
@@ -85,8 +84,8 @@ def parse_message(text: str) -> dict[str, list[float]]:
 
 def values_from_message(groups: dict[str, list[float]]) -> tuple[NDArray[np.float64], list[float]]:
     """The bridge's value vector (:data:`pernn.torcs.bridge.N_VALUES`, NaN where the SCR
-    message has nothing: the action columns, and the extras unless asked for) and the 5
-    focus readings."""
+    message has nothing: everything after the sensors unless the extras were asked for) and
+    the 5 focus readings."""
     v = np.full(N_VALUES, np.nan)
     for name, (i, n) in scr.SENSORS.items():
         got = groups.get(name)
@@ -100,7 +99,7 @@ def values_from_message(groups: dict[str, list[float]]) -> tuple[NDArray[np.floa
     if extras is not None:
         if len(extras) != N_EXTRAS:
             raise ValueError(f"{EXTRAS} needs {N_EXTRAS} values, got {len(extras)}")
-        v[V_TIME:] = extras
+        v[scr.N_SENSORS :] = extras
     return v, list(groups.get(FOCUS, [-1.0] * 5))
 
 

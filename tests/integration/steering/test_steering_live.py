@@ -103,3 +103,28 @@ def test_live_jobs_in_worker_processes_give_per_episode_metrics(trained, torcs_c
         assert row["jerk_rad_s3"] > 0 and 0 <= row["entropy"] <= 1
         assert row["tick_s"] == pytest.approx(0.021, abs=0.0015)  # TORCS' 20/22 ms ticks
     assert speed["ticks"] == int(episodes["ticks"].sum())
+
+
+def test_the_live_evaluation_through_the_scr_protocol_is_the_same_evaluation(trained, torcs_cfg):
+    """The harness with the driver as an SCR client (issue: the SCR protocol): the same
+    episodes, metrics and per-tick traces (the hosted expert's labels included) as through the
+    binary bridge."""
+    import dataclasses
+
+    model, feats = trained
+    twin = export(model)
+    cfg = scfg.load("evaluate_steering", scfg.EvaluateConfig, PARAMS)
+    cfg = dataclasses.replace(cfg, max_distance_m=300.0, workers=2)
+    out = {}
+    for protocol in ("binary", "scr"):
+        h = Harness(
+            cfg, torcs_cfg, MetricsConfig(), 0.05, 0.366519, SCR_TRACK_ANGLES_DEG, protocol
+        )
+        jobs = [LiveJob("pernn", 0, "g-track-1", s) for s in ("empty", "traffic")]
+        out[protocol] = run_jobs(jobs, lambda j: NetSteer(twin, feats), h, progress=False)
+    (eb, tb, _), (es, ts, _) = out["binary"], out["scr"]
+    timing = ["wall_s"]
+    assert eb.drop(columns=timing).equals(es.drop(columns=timing))
+    assert tb.equals(ts)
+    assert np.isfinite(ts["expert_steer"]).all()  # the expert labels came through SCR too
+    assert eb["ticks"].min() > 100

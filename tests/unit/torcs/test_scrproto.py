@@ -34,7 +34,7 @@ def message(values: np.ndarray, *, extras: bool = False, end: int | None = None)
     for k in [k for k in scr.SENSORS if k not in order]:
         text += f"({k} {' '.join(repr(float(x)) for x in groups[k])})"
     if extras:
-        text += f"({EXTRAS} {' '.join(repr(float(x)) for x in values[V_TIME:])})"
+        text += f"({EXTRAS} {' '.join(repr(float(x)) for x in values[scr.N_SENSORS :])})"
     if end is not None:
         text += f"(pernnEnd {end})"
     return text + "\x00"
@@ -45,12 +45,11 @@ def test_a_message_reads_back_to_the_same_doubles():
     v = rng.normal(size=N_VALUES) * 1e3
     v[V_TIME + 5] = math.nan  # the first tick has no previous action
     got, focus, end = read_sensors(message(v, extras=True))
-    np.testing.assert_array_equal(got[: scr.N_SENSORS], v[: scr.N_SENSORS])
-    assert np.isnan(got[scr.N_SENSORS : scr.N_COLUMNS]).all()  # actions: not in SCR's message
-    np.testing.assert_array_equal(got[V_TIME:], v[V_TIME:])
+    np.testing.assert_array_equal(got, v)  # sensors, then the extras (labels, time, ...)
     assert focus == [-1.0] * 5 and end is None
     plain, _, _ = read_sensors(message(v))
-    assert np.isnan(plain[V_TIME:]).all()  # no extras unless asked for
+    np.testing.assert_array_equal(plain[: scr.N_SENSORS], v[: scr.N_SENSORS])
+    assert np.isnan(plain[scr.N_SENSORS :]).all()  # no extras unless asked for
     assert read_sensors(message(v, extras=True, end=4))[2] == 4
 
 
@@ -95,4 +94,4 @@ def test_the_server_sends_the_groups_the_client_expects():
     doc = doc[doc.index('server -> client  "(angle') : doc.index('client -> server  "(accel')]
     documented = re.findall(r"\((\w+) (?:\.\.|f1|o1|t1|w1)", doc)
     assert [n for n in sent if n != EXTRAS] == documented
-    assert "PNB_N_VALUES - V_TIME" in body and N_EXTRAS == N_VALUES - V_TIME
+    assert "PNB_N_VALUES - V_ACCEL" in body and N_EXTRAS == N_VALUES - scr.N_SENSORS
