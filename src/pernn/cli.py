@@ -7,6 +7,7 @@ import typer
 from pernn.errors import PernnError
 from pernn.flux.cli import app as flux_app
 from pernn.nee.cli import app as nee_app
+from pernn.nee.gapfill_cli import gapfill
 from pernn.steering.cli import app as steering_app
 from pernn.torcs.cli import app as torcs_app
 from pernn.tune.cli import app as tune_app
@@ -116,6 +117,7 @@ app.add_typer(torcs_app, name="torcs")
 app.add_typer(steering_app, name="steering")
 app.add_typer(tune_app, name="tune")
 app.command()(ui)
+app.command()(gapfill)
 
 if __name__ == "__main__":
     app()

@@ -14,16 +14,24 @@ to the canonical ones, and refuse (with a :class:`~pernn.errors.DataError` namin
 column, rows and examples) empty files, files of another format, missing required columns,
 non-numeric cells, unparseable timestamps and lines with more or fewer fields than the header
 (truncated or ragged files, see :func:`parse_delimited`).
+
+A file may come compressed as the networks ship it: gzip (``.gz``) or a zip archive (``.zip``,
+e.g. an AmeriFlux BASE-BADM or FLUXNET2015 download), recognised by its first bytes; the data
+file inside a zip is picked by the format's name pattern (:func:`read_bytes`). Plain text files
+are read exactly as before.
 """
 
 from __future__ import annotations
 
 import csv
 import datetime as dt
+import gzip
 import io
 import json
 import logging
 import re
+import zipfile
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -118,12 +126,103 @@ class RawTable:
 
 
 # --- text-level helpers ---------------------------------------------------------------------
-def read_text(path: Path) -> str:
-    """The file as text with every line ending (CRLF, LF, CR only, mixed) turned into LF."""
+GZIP_MAGIC = b"\x1f\x8b"
+ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # an archive with members, an empty archive
+# The data file of each format inside a .zip, by name (case-insensitive): AmeriFlux BASE-BADM
+# and FLUXNET2015 downloads hold it beside a README, the BADM/BIF sheet or the other time
+# resolutions; the other formats have no naming convention, so any text data file counts.
+ZIP_MEMBERS: dict[str, str] = {
+    "ameriflux_base": r"AMF_.+_BASE_H[HR]_.+\.csv",
+    "fluxnet2015": r"FLX_.+_FLUXNET2015_FULLSET_H[HR]_.+\.csv",
+    "europe_fluxdata": r".+\.(csv|txt)",
+    "reddyproc": r".+\.(txt|csv|dat)",
+    "generic_csv": r".+\.(csv|txt|dat|tsv)",
+}
+ANY_TEXT_MEMBER = r".+\.(csv|txt|dat|tsv)"
+
+
+def _gunzip(path: Path, raw: bytes) -> bytes:
+    try:
+        return gzip.decompress(raw)
+    except EOFError:
+        raise DataError(
+            path,
+            "truncated gzip file: the compressed stream ends early (an interrupted download?)",
+            expected="a complete .gz file",
+        ) from None
+    except (gzip.BadGzipFile, zlib.error) as exc:
+        raise DataError(path, f"not a readable gzip file: {exc}") from None
+
+
+def zip_member(path: Path, names: Sequence[str], fmt: str | None) -> str:
+    """The one data file among a zip archive's member ``names`` for format ``fmt``
+    (:data:`ZIP_MEMBERS`); a :class:`DataError` naming the members when none or several match.
+    Folders, macOS ``__MACOSX/`` copies, hidden files and READMEs never count."""
+    pattern = ZIP_MEMBERS.get(fmt or "", ANY_TEXT_MEMBER)
+    files = [n for n in names if not n.endswith("/") and not n.startswith("__MACOSX/")]
+    found = [
+        n
+        for n in files
+        if re.fullmatch(pattern, n.rsplit("/", 1)[-1], flags=re.IGNORECASE)
+        and not n.rsplit("/", 1)[-1].startswith(".")
+        and "readme" not in n.rsplit("/", 1)[-1].lower()
+    ]
+    if len(found) == 1:
+        return found[0]
+    what = f"the {fmt} data file" if fmt else "a text data file"
+    problem = (
+        f"zip archive holds {len(found)} members that could be {what} ({found})"
+        if found
+        else f"zip archive holds no member that looks like {what}"
+    )
+    raise DataError(
+        path,
+        f"{problem}; its members: {files}",
+        expected=f"exactly one member named like {pattern!r} (or unzip it and pass the file)",
+    )
+
+
+def _unzip(path: Path, raw: bytes, fmt: str | None) -> bytes:
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as zf:
+            member = zip_member(path, zf.namelist(), fmt)
+            log.info("%s: reading member %s", path.name, member)
+            try:
+                return zf.read(member)
+            except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+                raise DataError(
+                    path, f"zip member {member} cannot be read (a damaged archive?): {exc}"
+                ) from None
+    except zipfile.BadZipFile as exc:
+        raise DataError(
+            path,
+            f"not a readable zip archive (a truncated download?): {exc}",
+            expected="a complete .zip file",
+        ) from None
+
+
+def read_bytes(path: Path, fmt: str | None = None) -> bytes:
+    """The file's bytes; a gzip file (``.gz``) or a zip archive (``.zip``, recognised by their
+    first bytes, not by the name) is decompressed first, taking the one data file of format
+    ``fmt`` out of a zip (:func:`zip_member`). Damaged or truncated archives are a
+    :class:`DataError`."""
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
         raise DataError(path, "file not found (did fetch_flux run?)") from None
+    except IsADirectoryError:
+        raise DataError(path, "is a folder, not a file") from None
+    if raw[:2] == GZIP_MAGIC:
+        return _gunzip(path, raw)
+    if raw[:4] in ZIP_MAGIC:
+        return _unzip(path, raw, fmt)
+    return raw
+
+
+def read_text(path: Path, fmt: str | None = None) -> str:
+    """The file (decompressed, see :func:`read_bytes`) as text with every line ending (CRLF,
+    LF, CR only, mixed) turned into LF. ``fmt`` picks the data file inside a zip archive."""
+    raw = read_bytes(path, fmt)
     if b"\x00" in raw[:65536]:
         raise DataError(path, "not a text file (contains NUL bytes)")
     try:
@@ -631,7 +730,9 @@ def read_ameriflux_base(
     time); -9999 is missing; mixed CRLF/LF line endings."""
     times = ("TIMESTAMP_START", "TIMESTAMP_END")
     pick = column_picker(AMERIFLUX_COLUMNS, site, times)
-    raw = parse_delimited(path, read_text(path), sep=",", comment="#", usecols=pick)
+    raw = parse_delimited(
+        path, read_text(path, "ameriflux_base"), sep=",", comment="#", usecols=pick
+    )
     for col in times:
         if col not in raw.header:
             raise _wrong_format(raw, "ameriflux_base", col)
@@ -649,7 +750,9 @@ def read_europe_fluxdata(
     """europe-fluxdata.eu CSV: one header line, ``TIMESTAMP_END`` (YYYYMMDDHHMM) as the only time
     column, ``NAME_H_V_R`` column names. The interval start is ``end - step_minutes``."""
     pick = column_picker(EUROPE_FLUXDATA_COLUMNS, site, ("TIMESTAMP_END", "TIMESTAMP_START"))
-    raw = parse_delimited(path, read_text(path), sep=",", comment="#", usecols=pick)
+    raw = parse_delimited(
+        path, read_text(path, "europe_fluxdata"), sep=",", comment="#", usecols=pick
+    )
     if "TIMESTAMP_END" not in raw.header:
         raise _wrong_format(raw, "europe_fluxdata", "TIMESTAMP_END")
     if "TIMESTAMP_START" in raw.header:
@@ -676,7 +779,7 @@ def read_fluxnet2015(
     ``NEE_VUT_REF`` includes the storage term (AmeriFlux ``FC`` does not)."""
     times = ("TIMESTAMP_START", "TIMESTAMP_END")
     pick = column_picker(FLUXNET2015_COLUMNS, site, times, qc_suffix="_QC")
-    raw = parse_delimited(path, read_text(path), sep=",", comment="#", usecols=pick)
+    raw = parse_delimited(path, read_text(path, "fluxnet2015"), sep=",", comment="#", usecols=pick)
     for col in times:
         if col not in raw.header:
             raise _wrong_format(raw, "fluxnet2015", col)
@@ -742,7 +845,9 @@ def read_reddyproc(path: Path, site_id: str, site: SiteConfig, cfg: IngestConfig
     line, a units line, ``Year DoY Hour`` time columns (Hour = end of the interval), -9999
     missing; line endings may be CR only (old Mac exports). Units from the units line are
     converted to the canonical ones."""
-    raw = parse_delimited(path, read_text(path), sep="whitespace", comment="#", units_line=True)
+    raw = parse_delimited(
+        path, read_text(path, "reddyproc"), sep="whitespace", comment="#", units_line=True
+    )
     for col in ("Year", "DoY", "Hour"):
         if col not in raw.header:
             raise _wrong_format(raw, "reddyproc", col)
@@ -784,7 +889,7 @@ def read_generic_csv(
     assert opts is not None  # SiteConfig checks this
     raw = parse_delimited(
         path,
-        read_text(path),
+        read_text(path, "generic_csv"),
         sep=opts.sep,
         comment=opts.comment,
         skip_lines=opts.skip_lines,
