@@ -3,6 +3,7 @@ count, and its numpy twin gives the torch model's outputs."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -119,6 +120,42 @@ def _variants():
     return {**{k: v.net for k, v in ENTRIES.items()}, "skip_bn": skip, "skip_add": add}
 
 
+EPS32 = float(np.finfo(np.float32).eps)
+TINY32 = float(np.finfo(np.float32).tiny)  # below it float32 underflows (a saturated output)
+
+
+def float64_and_float32_error(model, x, draws: int = 8):
+    """The outputs in float64 (the exact function) and, per element, how far a float32
+    evaluation may legitimately be from them. The twin and torch compute the same function in
+    float32 through different BLAS libraries (numpy's OpenBLAS, torch's MKL), whose kernels
+    depend on the processor and on OPENBLAS_CORETYPE: they agree to what float32 delivers, not
+    bit for bit. By backward error analysis a float32 product is the exact product with each
+    weight and input changed by at most n * eps32 relatively (n = the widest layer's fan-in,
+    Higham, Accuracy and Stability of Numerical Algorithms, 3.5); the scale is the largest
+    change of each output over ``draws`` float64 evaluations with such random changes."""
+    m64 = copy.deepcopy(model).double().eval()
+    fan_in = max(p.shape[-1] for p in m64.parameters() if p.dim() == 2)
+    u = fan_in * EPS32
+    x64 = {k: v.double() if v.is_floating_point() else v for k, v in x.items()}
+    gen = torch.Generator().manual_seed(0)
+    with torch.inference_mode():
+        exact = {k: v.numpy() for k, v in m64(x64).items()}
+        scale = {k: np.zeros_like(v) for k, v in exact.items()}
+        base = [p.clone() for p in m64.parameters()]
+        for _ in range(draws):
+            for p, p0 in zip(m64.parameters(), base, strict=True):
+                p.copy_(p0 * (1 + u * (2 * torch.rand(p0.shape, generator=gen) - 1)))
+            xs = {
+                k: v * (1 + u * (2 * torch.rand(v.shape, generator=gen) - 1))
+                if v.is_floating_point()
+                else v
+                for k, v in x64.items()
+            }
+            for k, v in m64(xs).items():
+                scale[k] = np.maximum(scale[k], np.abs(v.numpy() - exact[k]))
+    return exact, scale
+
+
 @pytest.mark.parametrize("name", sorted(_variants()))
 def test_numpy_twin_equals_torch(name, tmp_path):
     torch.manual_seed(1)
@@ -134,11 +171,14 @@ def test_numpy_twin_equals_torch(name, tmp_path):
     x = batch(256, seed=7)
     with torch.inference_mode():
         ref = model(x)
+    exact, scale = float64_and_float32_error(model, x)
     twin = export(model)
     got = twin.forward(x["x"].numpy())
     for key in ("steer", "theta", "lookahead", "residual", "steer_physics"):
         if key in ref:
-            np.testing.assert_allclose(got[key], ref[key].numpy(), rtol=2e-5, atol=2e-5)
+            tol = 4 * scale[key] + 8 * EPS32 * np.abs(exact[key]) + TINY32
+            assert (np.abs(ref[key].numpy() - exact[key]) <= tol).all(), ("torch", key)
+            assert (np.abs(got[key] - exact[key]) <= tol).all(), ("twin", key)
     loaded = NumpyNet.load(twin.save(tmp_path / "policy.npz"))
     np.testing.assert_array_equal(loaded.forward(x["x"].numpy())["steer"], got["steer"])
     # the same through a saved checkpoint (weights_only=True)
@@ -146,7 +186,8 @@ def test_numpy_twin_equals_torch(name, tmp_path):
     reloaded, _ = load_model(tmp_path / "model.pt")
     with torch.inference_mode():
         again = reloaded(x)["steer"].numpy()
-    np.testing.assert_allclose(again, got["steer"], rtol=2e-5, atol=2e-5)
+    tol = 8 * scale["steer"] + 16 * EPS32 * np.abs(exact["steer"]) + TINY32
+    assert (np.abs(again - got["steer"]) <= tol).all()
 
 
 def test_live_policy_reads_the_configured_features_from_the_scr_row():
