@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -308,6 +308,28 @@ def _paired(inp: Inputs, a: str, b: str, scenario: str = "empty") -> tuple[float
     return float(d.mean()), int((d > 0).sum()), p
 
 
+def _seed_ratios(inp: Inputs, a: str, b: str, key: str) -> list[float]:
+    """``key`` of ``a`` over ``key`` of ``b`` seed by seed (seed k against seed k: the same
+    test tracks and traffic), in seed order."""
+    sa, sb = inp.per_seed.get(a, {}), inp.per_seed.get(b, {})
+    out = []
+    for seed in sorted(set(sa) & set(sb), key=lambda k: int(k)):
+        va, vb = sa[seed].get(key), sb[seed].get(key)
+        if va is not None and vb is not None and vb > 0:
+            out.append(float(va) / float(vb))
+    return out
+
+
+def _across_seeds(ratios: Sequence[float], holds: Callable[[float], bool]) -> str:
+    """How a ratio claim moves across seeds: the per-seed values and how many satisfy it."""
+    if len(ratios) < 2:
+        return ""
+    return (
+        f" Across seeds (seed k against seed k): {', '.join(f'{r:.2f}' for r in ratios)}; "
+        f"it holds for {sum(holds(r) for r in ratios)} of {len(ratios)} seed pairs."
+    )
+
+
 def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
     """Statements computed from the numbers, including where PERNN loses."""
     out: list[str] = []
@@ -343,6 +365,10 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
             f"terms neither drives far: {dist['pernn']:.0f} and {dist['fcnn_large']:.0f} m "
             f"against the paper's {pd_:.0f} and {pl_:.0f} m ({paper.TABLE}) and the expert's "
             f"{dist[EXPERT]:.0f} m through the same harness."
+            + _across_seeds(
+                _seed_ratios(inp, "pernn", "fcnn_large", "empty/distance_m"),
+                lambda r: r >= ABOUT_AS_FAR,
+            )
         )
     physics = [m for m in ("pinn", "penn", "pernn") if m in models]
     fcnn_all = [m for m in models if m.startswith("fcnn")]
@@ -371,6 +397,11 @@ def findings(inp: Inputs, cfg: ReportSteeringConfig) -> list[str]:
             f"{FAR_LESS:.0%} of each FCNN's): {verdict}: PERNN's jerk is {fmt(jerk['pernn'])} "
             "rad/s³, ratio to "
             f"{rel}; lower than {len(lower)} of {len(fcnns)} FCNNs."
+            + "".join(
+                f" Per seed against {name(m, cfg)}: " + ", ".join(f"{r:.2f}" for r in rs) + "."
+                for m in fcnns
+                if len(rs := _seed_ratios(inp, "pernn", m, "empty/jerk_rad_s3")) >= 2
+            )
         )
         best = ranked[0]
         out.append(

@@ -158,3 +158,22 @@ def test_header_has_seeds_and_commit_and_no_profile(tmp_path):
     del context["offtrack_trackpos"]  # not in the context: shown as missing, not made up
     text = report.write_report(_inputs(), CFG, {}, tmp_path / "s.md", tmp_path, context)
     assert "|trackPos| > –. " in text
+
+
+def test_the_claims_say_how_they_move_across_seeds():
+    """Seed k of PERNN against seed k of each FCNN (the same tracks and traffic)."""
+    per_seed = {m: {"0": {}, "1": {}} for m in MODELS}
+    seeds = {"pernn": (450.0, 270.0), "fcnn_large": (250.0, 300.0)}
+    for m, (d0, d1) in seeds.items():
+        per_seed[m] = {
+            "0": {"empty/distance_m": d0, "empty/jerk_rad_s3": 1000.0},
+            "1": {"empty/distance_m": d1, "empty/jerk_rad_s3": 500.0},
+        }
+    text = "\n".join(report.findings(_inputs(per_seed=per_seed), CFG))
+    # 450/250 = 1.80 holds (>= 90%), 270/300 = 0.90 holds, exactly at the bound
+    assert "Across seeds (seed k against seed k): 1.80, 0.90; it holds for 2 of 2" in text
+    per_seed["pernn"]["1"]["empty/distance_m"] = 240.0  # 0.80: fails on that seed
+    text = "\n".join(report.findings(_inputs(per_seed=per_seed), CFG))
+    assert "1.80, 0.80; it holds for 1 of 2 seed pairs" in text
+    assert "Per seed against FCNN-large: 1.00, 1.00." in text
+    assert "Per seed against FCNN-small" not in text  # no per-seed values: nothing claimed
