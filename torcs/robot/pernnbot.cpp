@@ -205,6 +205,15 @@ int autoGear(const tCarElt *car) {
     return g;
 }
 
+/* The action columns of the log hold the commands the car got (no expert hosted). */
+void logApplied(const tCarElt *car, double *v) {
+    v[V_ACCEL] = car->_accelCmd;
+    v[V_BRAKE] = car->_brakeCmd;
+    v[V_CLUTCH] = car->_clutchCmd;
+    v[V_GEAR_CMD] = car->_gearCmd;
+    v[V_STEER] = car->_steerCmd;
+}
+
 /* Log the first few occurrences of an SCR input problem, then only count it. */
 void scrWarn(long count, const char *what, const std::string &detail) {
     if (count <= 5) {
@@ -491,13 +500,7 @@ void driveTick(tCarElt *car, tSituation *s) {
             endEpisode(car, s, ST_CONTROLLER_TIMEOUT, error);
             return;
         }
-        if (!hosted) { /* the logged action is the applied one */
-            v[V_ACCEL] = car->_accelCmd;
-            v[V_BRAKE] = car->_brakeCmd;
-            v[V_CLUTCH] = car->_clutchCmd;
-            v[V_GEAR_CMD] = car->_gearCmd;
-            v[V_STEER] = car->_steerCmd;
-        }
+        if (!hosted) logApplied(car, v); /* the logged action is the applied one */
     } else if (ep->bridge.isOpen()) {
         ActMsg act;
         std::string error;
@@ -511,13 +514,7 @@ void driveTick(tCarElt *car, tSituation *s) {
         car->_clutchCmd = (tdble)clip(act.clutch, 0.0, 1.0);
         car->_gearCmd = act.gear == GEAR_AUTO ? autoGear(car) : (int)clip(act.gear, -1, 7);
         meta = act.meta;
-        if (!hosted) { /* the logged action is the applied one */
-            v[V_ACCEL] = car->_accelCmd;
-            v[V_BRAKE] = car->_brakeCmd;
-            v[V_CLUTCH] = car->_clutchCmd;
-            v[V_GEAR_CMD] = car->_gearCmd;
-            v[V_STEER] = car->_steerCmd;
-        }
+        if (!hosted) logApplied(car, v); /* the logged action is the applied one */
     } else if (ep->cfg.steer_noise_std > 0.0 && v[V_TIME] >= 0.0) {
         /* DART-style perturbation: the car gets expert + noise, the log keeps the expert */
         const double a = exp(-kTick / ep->cfg.steer_noise_tau);
