@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from pernn.config import load_params
 from pernn.nee import synthetic
 from pernn.tracking import Tracker, TrackingConfig
 from pernn.tune.casestudy import load_case_study
+from pernn.tune.claim import TrialClaim
 from pernn.tune.postgres import TempPostgres, find_bin_dir
 from pernn.tune.runs import TrialRuns
 from pernn.tune.study import tune
@@ -314,3 +316,76 @@ def test_stopping_the_coordinator_fails_running_trials_and_writes_nothing(tmp_pa
     again = _load(name, optuna_url)
     assert sum(t.state.name == "COMPLETE" for t in again.trials) == 6
     assert (out / "quadratic.yaml").exists()
+
+
+def _claim_in_thread(claim, study):
+    """Acquire ``claim`` in a thread; the thread records the study's trial states it counted
+    once it got the claim (what a worker decides on)."""
+    seen: list[list[str]] = []
+
+    def take():
+        with claim.held_for():
+            seen.append([t.state.name for t in study.get_trials(deepcopy=False)])
+
+    thread = threading.Thread(target=take, daemon=True)
+    thread.start()
+    return thread, seen
+
+
+@pytest.mark.parametrize(
+    "storages", ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)], indirect=True
+)
+def test_a_second_worker_counts_only_after_the_first_created_its_trial(storages):
+    """The race behind 7 finished trials for a budget of 6 (two workers counting 5 at the same
+    moment): a worker holding the claim creates its trial before any other worker counts."""
+    url, _ = storages
+    first, second = optuna.storages.RDBStorage(url), optuna.storages.RDBStorage(url)
+    study = optuna.create_study(study_name="claims", storage=first)
+    mine = TrialClaim(first, "claims", poll_s=0.01)
+    mine.acquire()
+    thread, seen = _claim_in_thread(
+        TrialClaim(second, "claims", poll_s=0.01),
+        optuna.load_study(study_name="claims", storage=second),
+    )
+    time.sleep(0.5)
+    assert seen == [] and thread.is_alive()  # waits while the claim is held
+    study.ask()  # the trial is created (RUNNING) ...
+    mine.release()  # ... then the claim is given back, as the objective does
+    thread.join(10)
+    assert seen == [["RUNNING"]]
+    # another study's claim is independent
+    with TrialClaim(second, "another study").held_for():
+        mine.acquire()
+        mine.release()
+
+
+@pytest.mark.parametrize(
+    "storages", ["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)], indirect=True
+)
+def test_a_killed_worker_holding_the_claim_does_not_block_the_study(storages, tmp_path):
+    url, _ = storages
+    code = (
+        "import sys, time, optuna\n"
+        "from pernn.tune.claim import TrialClaim\n"
+        "claim = TrialClaim(optuna.storages.RDBStorage(sys.argv[1]), 'claims')\n"
+        "claim.acquire()\n"
+        "print('held', flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    holder = subprocess.Popen([sys.executable, "-c", code, url], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        storage = optuna.storages.RDBStorage(url)
+        optuna.create_study(study_name="claims", storage=storage, load_if_exists=True)
+        thread, seen = _claim_in_thread(
+            TrialClaim(storage, "claims", poll_s=0.01),
+            optuna.load_study(study_name="claims", storage=storage),
+        )
+        time.sleep(0.5)
+        assert thread.is_alive()
+        holder.kill()  # SIGKILL: no cleanup in the holder; the server or the kernel drops it
+        thread.join(10)
+        assert seen == [[]]
+    finally:
+        holder.kill()
+        holder.wait()

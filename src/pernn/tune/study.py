@@ -26,7 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -35,6 +35,7 @@ from pernn.overrides import TunedFile, write_tuned
 from pernn.progress import ENV_MODE, TrialProgress, resolve_mode
 from pernn.tune.casestudy import CaseStudy
 from pernn.tune.config import ExecutionConfig, load_execution_config, redact, resolve_storage
+from pernn.tune.interrupts import INTERRUPTS
 from pernn.tune.runs import TrialRuns
 from pernn.tune.worker import (
     DEFAULT_ATTR,
@@ -53,25 +54,6 @@ if TYPE_CHECKING:
     import optuna
 
 log = logging.getLogger(__name__)
-
-
-@contextlib.contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
-    """SIGTERM (``kill``, a CI timeout) behaves like Ctrl-C while the study runs, so running
-    trials are failed and workers stopped instead of leaving them RUNNING."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def open_study(
@@ -290,7 +272,7 @@ def tune(
         log.info("%s %s: no tuning (budget 0): wrote %s", case.name, model, out)
         return tuned
     url = resolve_storage(storage, cfg)
-    with _sigterm_interrupts():
+    with INTERRUPTS.installed():  # SIGTERM (kill, a CI timeout) stops as Ctrl-C does
         study, runs, lost = open_study(case, model, url, cfg)
         sweep(study, lost)
         runs.reconcile(study)

@@ -3,7 +3,9 @@
 Several workers (processes on one machine, or machines sharing a PostgreSQL storage) cooperate
 through the storage alone: before each trial a worker counts the study's finished (COMPLETE,
 PRUNED) and running trials and starts one only while ``finished + running < budget``; when the
-rest are running elsewhere it waits, so a trial lost with a dead worker is still replaced.
+rest are running elsewhere it waits, so a trial lost with a dead worker is still replaced. The
+count and the new trial's creation happen under a study-wide lock (:mod:`pernn.tune.claim`), so
+two workers never both take the last place.
 
 Lost trials (a worker killed mid-trial) are failed, never left RUNNING:
 
@@ -43,7 +45,9 @@ import numpy as np
 from pernn.errors import PernnError
 from pernn.progress import TrialProgress
 from pernn.tune.casestudy import CaseStudy, TrialContext, load_case_study
+from pernn.tune.claim import TrialClaim
 from pernn.tune.config import ExecutionConfig, StudyConfig
+from pernn.tune.interrupts import INTERRUPTS
 from pernn.tune.runs import FAILURE_TAG, TrialRuns
 from pernn.tune.space import Space
 
@@ -235,35 +239,46 @@ def sweep(study: optuna.Study, lost: Lost) -> int:
 class Objective:
     """Optuna's objective: sample, train on train, score on validation, feed the pruner."""
 
-    def __init__(self, case: CaseStudy, model: str, space: Space, runs: TrialRuns) -> None:
+    def __init__(
+        self,
+        case: CaseStudy,
+        model: str,
+        space: Space,
+        runs: TrialRuns,
+        claim: TrialClaim | None = None,
+    ) -> None:
         self.case, self.model, self.space, self.runs = case, model, space, runs
+        self.claim = claim
         self.last_number: int | None = None
 
     def __call__(self, trial: optuna.Trial) -> float:
         import optuna
 
+        if self.claim is not None:
+            self.claim.release()  # the trial exists in the storage: other workers count it
         self.last_number = trial.number
-        trial.set_user_attr(OWNER_ATTR, owner_key())
-        trial.set_user_attr(PID_ATTR, os.getpid())
-        run = self.runs.start(trial)
-        try:
-            overrides = self.space.suggest(trial)
-            trial.set_user_attr("overrides", overrides)
+        with INTERRUPTS.allowed():  # Optuna fails the trial on an interrupt from here on
+            trial.set_user_attr(OWNER_ATTR, owner_key())
+            trial.set_user_attr(PID_ATTR, os.getpid())
+            run = self.runs.start(trial)
+            try:
+                overrides = self.space.suggest(trial)
+                trial.set_user_attr("overrides", overrides)
 
-            def report(step: int, value: float) -> None:
-                if not math.isfinite(value):
-                    return
-                trial.report(float(value), int(step))
-                if trial.should_prune():
-                    raise optuna.TrialPruned(f"pruned at step {step} ({value:.4g})")
+                def report(step: int, value: float) -> None:
+                    if not math.isfinite(value):
+                        return
+                    trial.report(float(value), int(step))
+                    if trial.should_prune():
+                        raise optuna.TrialPruned(f"pruned at step {step} ({value:.4g})")
 
-            ctx = TrialContext(report, run, self.case.config.trial_seed, trial.number)
-            return float(self.case.objective(self.model, overrides, ctx))
-        except optuna.TrialPruned:
-            raise
-        except BaseException as exc:
-            self.runs.fail_now(run, f"{type(exc).__name__}: {exc}")
-            raise
+                ctx = TrialContext(report, run, self.case.config.trial_seed, trial.number)
+                return float(self.case.objective(self.model, overrides, ctx))
+            except optuna.TrialPruned:
+                raise
+            except BaseException as exc:
+                self.runs.fail_now(run, f"{type(exc).__name__}: {exc}")
+                raise
 
 
 def trial_tags(case: CaseStudy, model: str) -> dict[str, str]:
@@ -317,7 +332,8 @@ def run_worker(
         trial_tags(case, model),
     )
     lost.runs = runs
-    objective = Objective(case, model, space, runs)
+    claim = TrialClaim(storage, study_name)
+    objective = Objective(case, model, space, runs, claim)
     failures, ran = 0, 0
     log.info(
         "worker %d on %s (pid %d, sampler seed %d)", worker_index, study_name, os.getpid(), seed
@@ -332,33 +348,39 @@ def run_worker(
     with progress:
         while True:
             sweep(study, lost)
-            n = counts(study)
-            done = n["COMPLETE"] + n["PRUNED"]
-            if done >= budget:
-                break
-            if deadline is not None and time.time() >= deadline:
-                log.info(
-                    "worker %d: study timeout reached with %d/%d trials",
-                    worker_index,
-                    done,
-                    budget,
-                )
-                break
-            if done + n["RUNNING"] >= budget:
-                time.sleep(cfg.poll_s)  # the last trials run elsewhere; replace them if they die
-                continue
-            try:
-                study.optimize(
-                    objective, n_trials=1, catch=(Exception,), callbacks=[runs.finish, progress]
-                )
-            except ValueError as exc:
-                if not str(exc).startswith("Cannot tell a"):
-                    raise
-                # another worker failed this trial while it ran (a heartbeat came too late): its
-                # result is dropped, the other worker queued its parameters again
-                log.warning(
-                    "trial %s was failed by another worker: %s", objective.last_number, exc
-                )
+            with claim.held_for():  # count and create the trial with no other worker between
+                n = counts(study)
+                done = n["COMPLETE"] + n["PRUNED"]
+                if done >= budget:
+                    break
+                if deadline is not None and time.time() >= deadline:
+                    log.info(
+                        "worker %d: study timeout reached with %d/%d trials",
+                        worker_index,
+                        done,
+                        budget,
+                    )
+                    break
+                if done + n["RUNNING"] >= budget:
+                    claim.release()
+                    time.sleep(cfg.poll_s)  # the last trials run elsewhere; replace them if lost
+                    continue
+                try:
+                    with INTERRUPTS.deferred():  # never between Optuna's ask and tell
+                        study.optimize(  # the objective releases the claim once asked
+                            objective,
+                            n_trials=1,
+                            catch=(Exception,),
+                            callbacks=[runs.finish, progress],
+                        )
+                except ValueError as exc:
+                    if not str(exc).startswith("Cannot tell a"):
+                        raise
+                    # another worker failed this trial while it ran (a heartbeat came too
+                    # late): its result is dropped, the other worker queued its parameters again
+                    log.warning(
+                        "trial %s was failed by another worker: %s", objective.last_number, exc
+                    )
             ran += 1
             state = next(
                 (
@@ -380,13 +402,12 @@ def run_worker(
 
 def _exit_with_parent(parent: int) -> None:
     """Interrupt the worker (its trial is then failed cleanly) when the coordinator dies."""
-    import _thread
 
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(1.0)
         log.warning("coordinator %d is gone: stopping", parent)
-        _thread.interrupt_main()
+        os.kill(os.getpid(), signal.SIGTERM)  # handled by INTERRUPTS, as the coordinator's
 
     threading.Thread(target=watch, daemon=True).start()
 
@@ -410,31 +431,28 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     setup_logging()
 
-    def on_term(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    signal.signal(signal.SIGTERM, on_term)
-    if args.parent_pid:
-        _exit_with_parent(args.parent_pid)
-    try:
-        params: Mapping[str, Any] = load_params(args.params_file)
-        case = load_case_study(args.case_study, params)
-        run_worker(
-            case,
-            args.model,
-            load_execution_config(params),
-            args.storage,
-            args.study,
-            args.budget,
-            args.worker_index,
-            args.deadline,
-        )
-    except KeyboardInterrupt:
-        log.warning("worker %d interrupted", args.worker_index)
-        return 130
-    except PernnError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    with INTERRUPTS.installed():
+        if args.parent_pid:
+            _exit_with_parent(args.parent_pid)
+        try:
+            params: Mapping[str, Any] = load_params(args.params_file)
+            case = load_case_study(args.case_study, params)
+            run_worker(
+                case,
+                args.model,
+                load_execution_config(params),
+                args.storage,
+                args.study,
+                args.budget,
+                args.worker_index,
+                args.deadline,
+            )
+        except KeyboardInterrupt:
+            log.warning("worker %d interrupted", args.worker_index)
+            return 130
+        except PernnError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
     return 0
 
 

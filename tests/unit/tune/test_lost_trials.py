@@ -89,3 +89,46 @@ def test_pid_alive(alive):
             p.wait()
     else:
         assert not pid_alive(dead_pid())
+
+
+@pytest.mark.parametrize("where", ["after_ask", "before_tell"])
+def test_sigterm_inside_optunas_bookkeeping_leaves_no_trial_running(stores, tmp_path, where):
+    """A SIGTERM between Optuna creating a trial and the objective recording the worker's pid
+    (or while Optuna records the result) is held back to where the trial can be failed or has
+    been told: the run stops, and no trial is left RUNNING with nothing to mark its owner."""
+    import os
+    import signal
+
+    from optuna.study import _optimize
+
+    case = load_case_study("toy", toy_params(n_trials=3))
+    if where == "after_ask":
+        ask = optuna.study.Study.ask
+
+        def patched(self, *args, **kwargs):
+            trial = ask(self, *args, **kwargs)
+            os.kill(os.getpid(), signal.SIGTERM)
+            return trial
+
+        target, name = optuna.study.Study, "ask"
+    else:
+        tell = _optimize._tell_with_warning
+
+        def patched(*args, **kwargs):
+            os.kill(os.getpid(), signal.SIGTERM)
+            return tell(*args, **kwargs)
+
+        target, name = _optimize, "_tell_with_warning"
+    mp = pytest.MonkeyPatch()
+    mp.setattr(target, name, patched)
+    try:
+        with pytest.raises(KeyboardInterrupt, match="signal 15"):
+            tune(case, "quadratic", tmp_path / "t.yaml", storage=stores["optuna"], workers=1)
+    finally:
+        mp.undo()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is put back
+    study = optuna.load_study(study_name=case.study_name("quadratic"), storage=stores["optuna"])
+    states = [t.state.name for t in study.trials]
+    assert states[0] == ("FAIL" if where == "after_ask" else "COMPLETE"), states
+    assert "RUNNING" not in states
+    assert not (tmp_path / "t.yaml").exists()
