@@ -7,7 +7,45 @@
 #include "host.h"
 
 #include <dlfcn.h>
+#include <setjmp.h>
+#include <signal.h>
 #include <string.h>
+
+namespace {
+
+/* A stock robot can fault on states it never meets when it drives itself (berniw: after a
+ * policy has spun the car into a wall and it stands still, inside its own code). The fault is
+ * turned into a return from drive() with sigsetjmp/siglongjmp: no destructor of the faulting
+ * frames runs and the robot's state is then unknown, which is why it is never called again. */
+sigjmp_buf g_fault_jmp;
+volatile sig_atomic_t g_in_robot = 0;
+const int kFaults[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL};
+struct sigaction g_previous[sizeof(kFaults) / sizeof(kFaults[0])];
+
+void onFault(int sig) {
+    if (g_in_robot) {
+        g_in_robot = 0;
+        siglongjmp(g_fault_jmp, sig);
+    }
+    signal(sig, SIG_DFL); /* not inside the hosted robot: crash as before */
+    raise(sig);
+}
+
+void installFaultHandlers() {
+    static bool installed = false;
+    if (installed) return;
+    struct sigaction sa;
+    memset(&sa, 0, sizeof(sa));
+    sa.sa_handler = onFault;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_NODEFER;
+    for (size_t i = 0; i < sizeof(kFaults) / sizeof(kFaults[0]); i++) {
+        sigaction(kFaults[i], &sa, &g_previous[i]);
+    }
+    installed = true;
+}
+
+}  // namespace
 
 HostedRobot::~HostedRobot() {
     /* The module stays loaded: TORCS may share it with opponent cars, and its static
@@ -57,19 +95,30 @@ void HostedRobot::newRace(tCarElt *car, tSituation *s) {
     if (itf_.rbNewRace) itf_.rbNewRace(index_, car, s);
 }
 
-void HostedRobot::drive(tCarElt *car, tSituation *s) {
-    if (itf_.rbDrive) itf_.rbDrive(index_, car, s);
+int HostedRobot::drive(tCarElt *car, tSituation *s) {
+    if (!itf_.rbDrive || crashed_) return crashed_;
+    installFaultHandlers();
+    const int sig = sigsetjmp(g_fault_jmp, 1); /* 1: restore the signal mask on the jump */
+    if (sig != 0) {
+        crashed_ = sig;
+        return sig;
+    }
+    g_in_robot = 1;
+    itf_.rbDrive(index_, car, s);
+    g_in_robot = 0;
+    return 0;
 }
 
 int HostedRobot::pitCmd(tCarElt *car, tSituation *s) {
+    if (crashed_) return ROB_PIT_IM;
     return itf_.rbPitCmd ? itf_.rbPitCmd(index_, car, s) : ROB_PIT_IM;
 }
 
 void HostedRobot::endRace(tCarElt *car, tSituation *s) {
-    if (itf_.rbEndRace) itf_.rbEndRace(index_, car, s);
+    if (!crashed_ && itf_.rbEndRace) itf_.rbEndRace(index_, car, s);
 }
 
 void HostedRobot::shutdown() {
-    if (!shut_ && itf_.rbShutdown) itf_.rbShutdown(index_);
+    if (!shut_ && !crashed_ && itf_.rbShutdown) itf_.rbShutdown(index_);
     shut_ = true;
 }

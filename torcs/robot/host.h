@@ -32,7 +32,12 @@ class HostedRobot {
 
     void newTrack(tTrack *track, void *carHandle, void **carParmHandle, tSituation *s);
     void newRace(tCarElt *car, tSituation *s);
-    void drive(tCarElt *car, tSituation *s);
+    /* Forward one tick. Returns 0, or the signal number (SIGSEGV, SIGBUS, SIGFPE, SIGILL) when
+     * the hosted robot faulted inside its drive function: the fault is caught, the robot is
+     * marked crashed and never called again (pitCmd, endRace and shutdown become no-ops), so
+     * the episode can end with a status instead of taking the simulator down. */
+    int drive(tCarElt *car, tSituation *s);
+    bool crashed() const { return crashed_ != 0; }
     int pitCmd(tCarElt *car, tSituation *s);
     void endRace(tCarElt *car, tSituation *s);
     void shutdown();
@@ -42,6 +47,7 @@ class HostedRobot {
     int index_ = 0;
     tRobotItf itf_ = {NULL, NULL, NULL, NULL, NULL, NULL, 0};
     bool shut_ = false;
+    int crashed_ = 0; /* the signal the hosted robot faulted with, 0 = never */
 };
 
 #endif

@@ -61,6 +61,7 @@ const char *statusName(int status) {
         case ST_CONTROLLER_TIMEOUT: return "controller timeout";
         case ST_RACE_ENDED: return "race ended";
         case ST_CONFIG_ERROR: return "config error";
+        case ST_EXPERT_CRASHED: return "expert crashed";
         default: return "unknown";
     }
 }
@@ -478,8 +479,17 @@ void driveTick(tCarElt *car, tSituation *s) {
     const bool hosted = ep->host.loaded();
     if (hosted) {
         t = wallClock();
-        ep->host.drive(car, s);
+        const int fault = ep->host.drive(car, s);
         ep->t_host += wallClock() - t;
+        if (fault != 0) {
+            ep->ticks--; /* this tick never reached the controller or the log */
+            ep->seq--;
+            endEpisode(car, s, ST_EXPERT_CRASHED,
+                       "the hosted expert " + ep->cfg.host_module + " faulted (signal " +
+                           std::to_string(fault) + ") at tick " + std::to_string(ep->ticks) +
+                           "; its action for this tick is unknown, the tick is not logged");
+            return;
+        }
         /* the simulator clamps the commands to these ranges; log what it applies */
         v[V_ACCEL] = clip(car->_accelCmd, 0.0, 1.0);
         v[V_BRAKE] = clip(car->_brakeCmd, 0.0, 1.0);

@@ -85,7 +85,8 @@ enum {
     ST_NON_FINITE = 9,        /* NaN/inf car state (e.g. spawned inside another car) */
     ST_CONTROLLER_TIMEOUT = 10, /* no action within controller_timeout seconds */
     ST_RACE_ENDED = 11,       /* TORCS ended the race for another reason (e.g. elimination) */
-    ST_CONFIG_ERROR = 12      /* bad PERNNBOT_CONFIG; see the reason in the summary */
+    ST_CONFIG_ERROR = 12,     /* bad PERNNBOT_CONFIG; see the reason in the summary */
+    ST_EXPERT_CRASHED = 13    /* the hosted robot faulted (signal caught); the episode ends */
 };
 
 enum {

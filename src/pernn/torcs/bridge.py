@@ -74,6 +74,7 @@ class Status(IntEnum):
     CONTROLLER_TIMEOUT = 10
     RACE_ENDED = 11
     CONFIG_ERROR = 12
+    EXPERT_CRASHED = 13  # the hosted robot faulted (caught); the episode ended there
     FAILED = 99  # the simulator crashed or hung and was killed
 
     @property
@@ -95,6 +96,7 @@ _LABELS = {
     Status.CONTROLLER_TIMEOUT: "controller timeout",
     Status.RACE_ENDED: "race ended",
     Status.CONFIG_ERROR: "config error",
+    Status.EXPERT_CRASHED: "expert crashed",
     Status.FAILED: "failed",
 }
 

@@ -56,6 +56,13 @@ def port_free(port: int) -> bool:
     return True
 
 
+def _as_in_a_terminal() -> None:  # runs in the forked child, before exec
+    # Ctrl-C as a terminal delivers it: a test run started in the background (`make test &`,
+    # nohup) ignores SIGINT, and an ignored SIGINT would be inherited by the server, which
+    # would then (rightly) not stop on it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_serve(args: list[str], tmp_path: Path) -> tuple[subprocess.Popen[str], list[str]]:
     """``pernn torcs serve ...`` as its own process; returns once it waits for a client."""
     proc = subprocess.Popen(
@@ -65,6 +72,7 @@ def start_serve(args: list[str], tmp_path: Path) -> tuple[subprocess.Popen[str],
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,
+        preexec_fn=_as_in_a_terminal,
     )
     lines: list[str] = []
     assert proc.stdout is not None
