@@ -30,7 +30,7 @@ from pernn.steering.config import MetricsConfig
 from pernn.steering.control import PursuitSteer
 from pernn.steering.live import Harness
 from pernn.steering.policy import NetSteer, NumpyNet
-from pernn.steering.stages import _torcs, resolve_physics
+from pernn.steering.stages import resolve_physics, torcs_config
 
 
 def main() -> None:
@@ -49,7 +49,7 @@ def main() -> None:
     split = io.read_json(args.split_report)
     entry = scfg.load_models(params)[args.model]
     tracks = dg.training_tracks(split, entry.train_set)
-    tcfg = _torcs(params)
+    tcfg = torcs_config(params)
     angles = tcfg.sensors.track_angles_deg
     physics, _ = resolve_physics(params)
     (pp,) = physics.values()

@@ -32,7 +32,7 @@ from pernn.steering.config import MetricsConfig
 from pernn.steering.control import expert_steer
 from pernn.steering.live import Harness, LiveJob, run_jobs
 from pernn.steering.policy import NetSteer, TorchSteer, export
-from pernn.steering.stages import _torcs, resolve_physics
+from pernn.steering.stages import resolve_physics, torcs_config
 from pernn.torcs.policies import Observation
 
 
@@ -95,7 +95,7 @@ def main() -> None:
     print(tabulate(rows, ["model", "torch ms/tick", "numpy ms/tick", "speed-up"]))
 
     cfg = scfg.load("evaluate_steering", scfg.EvaluateConfig, params)
-    tcfg = _torcs(params)
+    tcfg = torcs_config(params)
     live = []
     for name in [None, *nets]:
         policy = None if name is None else NetSteer(export(nets[name]), feats)

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from pernn.stage import stage
-from pernn.steering.stages import run_dagger
+from pernn.steering.dagger_stage import run_dagger
 
 
 @stage

@@ -99,7 +99,7 @@ def dagger(
 ) -> None:
     """DAgger rounds for one model (params dagger_steering) into models/steering_dagger/<model>/:
     on-policy data on its training tracks, labelled by the hosted expert, retrained per round."""
-    from pernn.steering.stages import run_dagger
+    from pernn.steering.dagger_stage import run_dagger
 
     result = run_dagger(
         None,

@@ -42,7 +42,7 @@ import math
 import time
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -69,10 +69,44 @@ BETA = "beta"  # the expert's share of the applied command in that round
 LIVE_SCENARIO = "live_scenario"  # key of evaluate_steering.scenarios (empty, traffic)
 APPLIED = "applied_steer"  # the command the car got: beta * steer + (1 - beta) * policy_steer
 POLICY = "policy_steer"  # the policy's own (clipped) command; NaN without a policy
-DAGGER_COLUMNS = (ROUND, BETA, LIVE_SCENARIO, APPLIED, POLICY)
+TAKEOVER = "takeover"  # 1 where the expert had taken over (TakeoverConfig), else 0
+DAGGER_COLUMNS = (ROUND, BETA, LIVE_SCENARIO, APPLIED, POLICY, TAKEOVER)
 ORDER = (ROUND, sc.EPISODE_ID, sc.TICK)  # the rows' one order (collect, aggregate)
 _STRINGS = (sc.SOURCE, sc.FORMAT, sc.SCENARIO, sc.TRACK, sc.CATEGORY, sc.EPISODE_ID, LIVE_SCENARIO)
 _MAX_EPISODES = 1000  # episode k of round i draws traffic seed + 1000 i + k
+
+
+@dataclass(frozen=True)
+class TakeoverConfig:
+    """Params ``dagger_steering.takeover``: the expert takes the wheel where the mixed policy
+    has brought the car close to the edge (SafeDAgger, Zhang & Cho 2017, whose safety policy
+    decides the same from a learned deviation estimate; here the rule is the car's position).
+
+    From the first tick with ``|trackPos| > enter_trackpos`` (or ``|angle| > enter_angle_rad``)
+    the applied command is the expert's, until ``|trackPos| < exit_trackpos`` and ``|angle| <
+    exit_angle_rad`` again (hysteresis). Every tick keeps the expert's label and the policy's
+    own command, so a round goes on past its policy's first mistake: the policy's states near
+    the edge *and* the rest of every track are in the data, where without a takeover each
+    episode ends at the first ``|trackPos| > 1`` and the data covers only the first few hundred
+    metres of each track."""
+
+    enter_trackpos: float = 0.8
+    exit_trackpos: float = 0.4
+    enter_angle_rad: float = 0.5
+    exit_angle_rad: float = 0.2
+
+    def __post_init__(self) -> None:
+        where = f"params.yaml: {SECTION}.takeover"
+        if not 0.0 < self.exit_trackpos < self.enter_trackpos < 1.0:
+            raise ConfigError(
+                f"{where}: need 0 < exit_trackpos < enter_trackpos < 1 (the robot ends an "
+                f"episode at |trackPos| > 1), got {self.exit_trackpos}, {self.enter_trackpos}"
+            )
+        if not 0.0 < self.exit_angle_rad < self.enter_angle_rad:
+            raise ConfigError(
+                f"{where}: need 0 < exit_angle_rad < enter_angle_rad, got "
+                f"{self.exit_angle_rad}, {self.enter_angle_rad}"
+            )
 
 
 @dataclass(frozen=True)
@@ -96,6 +130,15 @@ class DaggerConfig:
     stride: int = 2  # every stride-th visited tick goes into the aggregate (2 = 25 Hz)
     demonstrations: bool = True  # keep the racing-pace demonstrations in every round's data
     final_drive: bool = True  # drive the last round's policy once more (its on-policy figures)
+    takeover: TakeoverConfig | None = None  # the expert takes over near the edge (None: never)
+    # what each round's model is selected on (early stopping, best epoch), on the validation
+    # tracks: the racing-pace demonstrations (split val) or "harness": the expert alone
+    # through the live harness there (validation only, never in a round's training data)
+    validation: Literal["demonstrations", "harness"] = "demonstrations"
+    # which round's policy the stage returns: the last, or the one that drove farthest on the
+    # validation tracks (each round's policy drives them once per live scenario, no takeover,
+    # up to max_distance_m; Ross et al. 2011 return the best policy on validation too)
+    select: Literal["last", "val_distance"] = "last"
 
     def __post_init__(self) -> None:
         where = f"params.yaml: {SECTION}"
@@ -179,27 +222,56 @@ def require_policy(policy: SteerFn | None, beta: float) -> None:
         raise ConfigError(f"{SECTION}: beta {beta} < 1 needs a policy to mix with")
 
 
+class Takeover:
+    """The hysteresis of :class:`TakeoverConfig`: :meth:`update` says, per tick, whether the
+    expert drives.
+
+    >>> t = Takeover(TakeoverConfig(enter_trackpos=0.8, exit_trackpos=0.4))
+    >>> [t.update(p, 0.0) for p in (0.5, 0.85, 0.6, 0.39, 0.6)]
+    [False, True, True, False, False]
+    """
+
+    def __init__(self, cfg: TakeoverConfig) -> None:
+        self.cfg, self.active = cfg, False
+
+    def update(self, track_pos: float, angle: float) -> bool:
+        c, p, a = self.cfg, abs(track_pos), abs(angle)
+        if self.active:
+            self.active = not (p < c.exit_trackpos and a < c.exit_angle_rad)
+        else:
+            self.active = p > c.enter_trackpos or a > c.enter_angle_rad
+        return self.active
+
+
 class MixedSteer:
     """The round's steering function: the hosted expert's command (the label) mixed with the
-    policy's (clipped to [-1, 1], as the harness clips it). Keeps ``(expert, policy, applied)``
-    per tick in ``records`` and the policy's intermediate variables in ``last``."""
+    policy's (clipped to [-1, 1], as the harness clips it), or the expert's alone while a
+    :class:`Takeover` is active. Keeps ``(expert, policy, applied, takeover)`` per tick in
+    ``records`` and the policy's intermediate variables in ``last``."""
 
-    def __init__(self, policy: SteerFn | None, beta: float) -> None:
+    def __init__(
+        self, policy: SteerFn | None, beta: float, takeover: TakeoverConfig | None = None
+    ) -> None:
         require_policy(policy, beta)
         self.policy, self.beta = policy, float(beta)
-        self.records: list[tuple[float, float, float]] = []
+        self.takeover = Takeover(takeover) if takeover is not None and beta < 1.0 else None
+        self.records: list[tuple[float, float, float, float]] = []
         self.last: dict[str, float] = {}
 
     def __call__(self, obs: Observation) -> float:
         if obs.expert is None:
             raise SimulatorError("DAgger needs the hosted expert's command at every tick")
-        expert = float(obs.array[sc.INDEX[sc.STEER]])
+        x = obs.array
+        expert = float(x[sc.INDEX[sc.STEER]])
         policy = math.nan
         if self.policy is not None:
             policy = min(1.0, max(-1.0, float(self.policy(obs))))
             self.last = dict(getattr(self.policy, "last", {}))
-        applied = mix(self.beta, expert, policy)
-        self.records.append((expert, policy, applied))
+        taken = self.takeover is not None and self.takeover.update(
+            float(x[sc.INDEX[sc.TRACK_POS]]), float(x[sc.INDEX[sc.ANGLE]])
+        )
+        applied = expert if taken else mix(self.beta, expert, policy)
+        self.records.append((expert, policy, applied, float(taken)))
         return applied
 
 
@@ -273,8 +345,9 @@ def plan_round(
 
 def episode_rows(ep: EpisodeLog, records: NDArray[np.float64], job: DaggerJob) -> pd.DataFrame:
     """The canonical rows of one episode: one per tick the steering function answered (a tick
-    the episode was stopped at is not one), ``records`` = its ``(expert, policy, applied)``."""
-    rec = np.asarray(records, dtype=np.float64).reshape(-1, 3)
+    the episode was stopped at is not one), ``records`` = its ``(expert, policy, applied,
+    takeover)``."""
+    rec = np.asarray(records, dtype=np.float64).reshape(-1, 4)
     n = len(rec)
     values = ep.values if ep.values is not None else np.zeros((0, 0))
     if len(values) < n:
@@ -310,6 +383,7 @@ def episode_rows(ep: EpisodeLog, records: NDArray[np.float64], job: DaggerJob) -
     out[LIVE_SCENARIO] = job.live.scenario
     out[APPLIED] = rec[:, 2]
     out[POLICY] = rec[:, 1]
+    out[TAKEOVER] = rec[:, 3].astype(np.int8)
     return out
 
 
@@ -324,11 +398,15 @@ def drive_episode(
     started = rows[sc.TIME].to_numpy() >= 0.0
     expert = rows[sc.STEER].to_numpy()[started]
 
-    def mae(col: str) -> float:
+    def mae(col: str, where: NDArray[np.bool_] | None = None) -> float:
         err = np.abs(rows[col].to_numpy()[started] - expert)
-        err = err[np.isfinite(err)]
+        err = err[np.isfinite(err) & (True if where is None else where)]
         return float(err.mean()) if err.size else math.nan
 
+    taken = rows[TAKEOVER].to_numpy()[started] > 0
+    dist = rows[sc.DIST_RACED].to_numpy()[started]
+    starts = np.flatnonzero(taken & ~np.r_[False, taken[:-1]])  # ticks a takeover began
+    distance = float(rows[sc.DIST_RACED].iloc[-1]) if len(rows) else 0.0
     summary = {
         ROUND: job.round,
         BETA: job.beta,
@@ -341,11 +419,17 @@ def drive_episode(
         "status": ep.status.label,
         "reason": ep.reason,
         "ticks": len(rows),
-        "distance_m": float(rows[sc.DIST_RACED].iloc[-1]) if len(rows) else 0.0,
+        "distance_m": distance,
+        # the policy's own distance: to the first takeover (or the end without one)
+        "policy_distance_m": float(dist[starts[0]]) if starts.size else distance,
+        "takeovers": int(starts.size),
+        "takeover_fraction": float(taken.mean()) if taken.size else 0.0,
         "race_time_s": ep.time_s,
         "wall_s": ep.wall_s,
         "drivers": ep.drivers,
         "policy_mae": mae(POLICY),
+        # the policy's error where it drove (no takeover): the on-policy MAE of SafeDAgger
+        "policy_mae_driving": mae(POLICY, ~taken),
         "applied_mae": mae(APPLIED),
     }
     return summary, rows
@@ -397,7 +481,7 @@ def collect(
     results = run_in_workers(
         drive_episode,
         jobs,
-        lambda job: MixedSteer(policy, job.beta),
+        lambda job: MixedSteer(policy, job.beta, cfg.takeover),
         h,
         progress,
         desc=f"dagger round {round_}",
@@ -423,6 +507,19 @@ def collect(
     return RoundData(rows, episodes, wall)
 
 
+def best_round(val_distance_m: Sequence[float]) -> int:
+    """The round whose policy drove farthest on the validation tracks; a tie goes to the later
+    round (it has seen more on-policy data).
+
+    >>> best_round([400.0, 2500.0, 1800.0, 2500.0])
+    3
+    """
+    if not val_distance_m:
+        raise ValueError("no round to select from")
+    best = max(val_distance_m)
+    return max(i for i, d in enumerate(val_distance_m) if d == best)
+
+
 def round_summary(data: RoundData) -> dict[str, Any]:
     """Figures of a round for a metrics file: ticks, wall time, distance and the on-policy
     error (``|policy - expert|``, race time >= 0) per live scenario."""
@@ -440,6 +537,16 @@ def round_summary(data: RoundData) -> dict[str, Any]:
             "distance_m_mean": float(g["distance_m"].mean()),
             "left_track": int((g["status"] == "left track").sum()),
             "policy_mae": float(g["policy_mae"].mean()),
+            "policy_distance_m_mean": float(g["policy_distance_m"].mean()),
+            "takeovers": int(g["takeovers"].sum()),
+            "takeover_fraction": float(
+                (g["takeover_fraction"] * g["ticks"]).sum() / max(int(g["ticks"].sum()), 1)
+            ),
+            "km_per_takeover": (
+                float(g["distance_m"].sum() / 1000.0 / g["takeovers"].sum())
+                if g["takeovers"].sum() > 0
+                else math.nan
+            ),
         }
     return out
 
@@ -527,6 +634,7 @@ def with_demonstrations(table: pd.DataFrame, demonstrations: pd.DataFrame) -> pd
             LIVE_SCENARIO: "",
             APPLIED: demonstrations[sc.STEER].to_numpy(np.float32),
             POLICY: np.float32(np.nan),
+            TAKEOVER: np.int8(0),
         }
     )
     if list(demo.columns) != list(table.columns):

@@ -900,6 +900,10 @@ def _every(stride: Any) -> str:
     return f"every {k}{suffix} tick"
 
 
+def _share(value: float) -> str:
+    return f"{value:.0%}" if math.isfinite(value) else "–"
+
+
 def _count(value: float) -> str:
     return f"{value:.0f}" if math.isfinite(value) else "–"
 
@@ -909,13 +913,27 @@ def rounds_table(
 ) -> str:
     """Per model and round, mean over seeds on the model's training tracks: the policy that
     drove (round r drives round r-1's policy; the last line drives the final policy), its
-    on-policy MAE against the expert and the distance it drove, the ticks collected and the
-    training rows; then the validation MAE of the policy trained in that round."""
+    on-policy MAE against the expert, the distance it drove on its own (to the expert's first
+    takeover, or to the end of the episode), the share of ticks the expert had taken over, the
+    ticks collected and the training rows; then the validation MAE of the policy trained in
+    that round."""
     lines = [
         "| model | round | beta | policy driving | on-policy MAE empty | on-policy MAE traffic | "
-        "distance empty (m) | distance traffic (m) | ticks | training rows | val MAE |",
-        "|" + "---|" * 11,
+        "policy distance empty (m) | policy distance traffic (m) | expert took over | ticks | "
+        "training rows | val MAE |",
+        "|" + "---|" * 12,
     ]
+
+    def own(i: Mapping[str, Any], scen: str) -> Any:
+        v = i.get(scen) or {}
+        return v.get("policy_distance_m_mean", v.get("distance_m_mean"))
+
+    def share(i: Mapping[str, Any]) -> float:
+        parts = [i.get(k) or {} for k in ("empty", "traffic")]
+        ticks = sum(float(p.get("ticks", 0)) for p in parts)
+        taken = sum(float(p.get("ticks", 0)) * float(p.get("takeover_fraction", 0)) for p in parts)
+        return taken / ticks if ticks else math.nan
+
     for m in models:
         seeds = (rounds.get(m) or {}).get("seeds") or {}
         by_round: dict[int, list[Mapping[str, Any]]] = {}
@@ -936,13 +954,109 @@ def rounds_table(
                 f"| {name(m, cfg)} | {r} | {items[0].get('beta', math.nan):g} | {driving} | "
                 f"{fmt(mean(lambda i: (i.get('empty') or {}).get('policy_mae')))} | "
                 f"{fmt(mean(lambda i: (i.get('traffic') or {}).get('policy_mae')))} | "
-                f"{mean(lambda i: (i.get('empty') or {}).get('distance_m_mean')):.0f} | "
-                f"{mean(lambda i: (i.get('traffic') or {}).get('distance_m_mean')):.0f} | "
+                f"{mean(lambda i: own(i, 'empty')):.0f} | "
+                f"{mean(lambda i: own(i, 'traffic')):.0f} | "
+                f"{_share(mean(share)) if r else '–'} | "
                 f"{mean(lambda i: i.get('ticks')):.0f} | "
                 f"{_count(mean(lambda i: i.get('train_rows')))} | "
                 f"{fmt(mean(lambda i: (i.get('val') or {}).get('steer_mae')))} |"
             )
     return "\n".join(lines) + "\n"
+
+
+def _takeover_text(d: Mapping[str, Any]) -> str:
+    t = d.get("takeover")
+    if not t:
+        return "No takeover: an episode ends where the policy first leaves the track."
+    return (
+        "SafeDAgger-style takeover: from the first tick with |trackPos| > "
+        f"{t['enter_trackpos']:g} (or |angle| > {t['enter_angle_rad']:g} rad) the expert "
+        f"steers until |trackPos| < {t['exit_trackpos']:g} and |angle| < "
+        f"{t['exit_angle_rad']:g} rad, then the policy again; every tick keeps the expert's "
+        "label, so a round covers whole tracks, not only the stretch before the first mistake."
+    )
+
+
+def _validation_text(d: Mapping[str, Any]) -> str:
+    if d.get("validation") == "harness":
+        return (
+            "Each round's model is selected (early stopping, best epoch) on the expert alone "
+            "through the live harness on the validation tracks (at the harness's speeds; "
+            "never training data)."
+        )
+    return (
+        "Each round's model is selected (early stopping, best epoch) on the racing-pace "
+        "demonstrations of the validation tracks."
+    )
+
+
+def dagger_goal(
+    bc: Inputs,
+    dg: Inputs,
+    rounds: Mapping[str, Mapping[str, Any]],
+    cfg: ReportSteeringConfig,
+) -> list[str]:
+    """Where DAgger got against the goal (a DAgger PERNN at >= 90% of the expert's distance,
+    with a clean lap on most test tracks), model by model against behaviour cloning, and
+    which round each seed's returned policy came from."""
+    out: list[str] = []
+    for scen in ("empty", "traffic"):
+        expert = _stat(bc, EXPERT, f"{scen}/distance_m")[0]
+        parts = []
+        for m in dg.models:
+            d_dg, d_bc = (
+                _stat(dg, m, f"{scen}/distance_m")[0],
+                _stat(bc, m, f"{scen}/distance_m")[0],
+            )
+            share = d_dg / expert if expert > 0 else math.nan
+            gain = d_dg / d_bc if d_bc > 0 else math.nan
+            parts.append(f"{name(m, cfg, dg)} {share:.0%} ({gain:.1f}× its BC distance)")
+        out.append(
+            f"Distance as a share of the expert's ({'empty road' if scen == 'empty' else scen}, "
+            f"{expert:.0f} m): " + ", ".join(parts) + "."
+        )
+    e = dg.episodes
+    for m in dg.models:
+        if m != "pernn":
+            continue
+        mine = e[(e["driver"] == m) & (e["scenario"] == "empty")]
+        if not len(mine):
+            continue
+        per_track = mine.groupby("track")["laps"].apply(lambda x: float((x >= 1).mean()))
+        most = int((per_track > 0.5).sum())
+        any_ = int((per_track > 0).sum())
+        out.append(
+            f"Goal 'a DAgger PERNN drives at least 90% of the expert's distance and finishes a "
+            f"clean lap on most test tracks' (empty road): "
+            f"{_stat(dg, m, 'empty/distance_m')[0] / _stat(bc, EXPERT, 'empty/distance_m')[0]:.0%}"
+            f" of the expert's distance; a clean lap with most seeds on {most} of "
+            f"{len(per_track)} test tracks, with at least one seed on {any_}."
+        )
+    missing = [m for m in bc.models if m not in dg.models]
+    if missing:
+        out.append(
+            "No DAgger in this run for "
+            + ", ".join(name(m, cfg, bc) for m in missing)
+            + " (not in `dagger_steering.models`; the paper profile runs every model): the "
+            "DAgger tables compare the others, and a claim against a missing model is not "
+            "judged on DAgger."
+        )
+    chosen = {
+        m: [s.get("selected_round") for s in ((rounds.get(m) or {}).get("seeds") or {}).values()]
+        for m in dg.models
+    }
+    if any(v and v[0] is not None for v in chosen.values()):
+        out.append(
+            "Returned policy per seed (the round that drove farthest on the validation "
+            "tracks): "
+            + ", ".join(
+                f"{name(m, cfg, dg)} rounds {', '.join(str(r) for r in v)}"
+                for m, v in chosen.items()
+                if v
+            )
+            + "."
+        )
+    return out
 
 
 def dagger_parts(
@@ -971,11 +1085,13 @@ def dagger_parts(
         f"({'with' if d.get('demonstrations') else 'without'} the racing-pace "
         "demonstrations), and the model is retrained on it (its phases as configured). "
         f"Per round at most {d.get('max_ticks_per_round')} ticks, episodes up to "
-        f"{_number(d.get('max_distance_m'))} m. The DAgger policies are then driven on the "
-        "same test tracks, seeds and traffic as behaviour cloning (BC).\n",
+        f"{_number(d.get('max_distance_m'))} m. {_takeover_text(d)} {_validation_text(d)} "
+        "The DAgger policies are then driven on the same test tracks, seeds and traffic as "
+        "behaviour cloning (BC), with no takeover.\n",
         bc_vs_dagger_table(bc, dg, cfg),
         "\n`clean lap`: share of (track, seed) episodes that completed a lap before leaving "
         "the track. Mean ± sd over seeds.\n",
+        "\n".join(f"- {f}" for f in dagger_goal(bc, dg, rounds, cfg)) + "\n",
         "\n### Per round, on the training tracks\n",
         rounds_table(rounds, dg.models, cfg),
         "\n### Table 2 with the DAgger policies (empty road)\n",

@@ -1,12 +1,10 @@
-"""The steering stages as library functions (called by ``pipelines/*_torcs.py``,
+"""The steering stages as library functions (called by ``pipelines/*torcs_config.py``,
 ``pipelines/*_steering.py`` and ``pernn steering ...``)."""
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
-import shutil
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -38,18 +36,18 @@ CURVE_COLUMNS = ("phase", "epoch", "global_epoch", "train/loss", "val/loss", "va
 EXPERT = "expert"
 
 
-def _params(params: Mapping[str, Any] | None) -> Mapping[str, Any]:
+def params_or_load(params: Mapping[str, Any] | None) -> Mapping[str, Any]:
     return params if params is not None else load_params()
 
 
-def _torcs(params: Mapping[str, Any]) -> TorcsConfig:
+def torcs_config(params: Mapping[str, Any]) -> TorcsConfig:
     from pernn.config import params_path
 
     cfg = from_dict(TorcsConfig, params.get("torcs", {}), where="torcs")
     return cfg.resolve(params_path().resolve().parent)
 
 
-def _tracker(params: Mapping[str, Any]) -> Tracker:
+def tracker_for(params: Mapping[str, Any]) -> Tracker:
     cfg = from_dict(TrackingConfig, params.get("tracking", {}), where="tracking")
     return Tracker(cfg, EXPERIMENT)
 
@@ -59,7 +57,7 @@ def resolve_physics(
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
     """``steering_physics`` with ``auto`` constants read from the car definition of
     ``torcs.car``; returns (physics params for the models, where the numbers came from)."""
-    tcfg = _torcs(params)
+    tcfg = torcs_config(params)
     section = scfg.physics_section(params)
     geo = car_geometry(tcfg.car, tcfg.system.data_dir)
     out: dict[str, dict[str, Any]] = {}
@@ -83,9 +81,9 @@ def resolve_physics(
 def run_ingest(params: Mapping[str, Any] | None, out: Path, report: Path) -> dict[str, Any]:
     from pernn.steering import ingest
 
-    params = _params(params)
+    params = params_or_load(params)
     cfg: scfg.IngestConfig = scfg.load("ingest_torcs", scfg.IngestConfig, params)
-    tcfg = _torcs(params)
+    tcfg = torcs_config(params)
     t0 = time.perf_counter()
     result = ingest.run(cfg, out, tcfg.system.data_dir)
     result["seconds"] = round(time.perf_counter() - t0, 2)
@@ -98,7 +96,7 @@ def run_validate(
 ) -> dict[str, Any]:
     from pernn.steering import validate
 
-    params = _params(params)
+    params = params_or_load(params)
     cfg: scfg.ValidateConfig = scfg.load("validate_torcs", scfg.ValidateConfig, params)
     df = io.read_parquet(inp)
     rep = validate.validate_table(df, cfg, source=str(inp))
@@ -110,7 +108,7 @@ def run_clean(
 ) -> dict[str, Any]:
     from pernn.steering import clean
 
-    params = _params(params)
+    params = params_or_load(params)
     cfg: scfg.CleanConfig = scfg.load("clean_torcs", scfg.CleanConfig, params)
     kept, rep = clean.clean(io.read_parquet(inp), cfg)
     io.write_parquet(kept, out)
@@ -126,10 +124,10 @@ def run_split(
     from pernn.steering import features
     from pernn.steering import metrics as dm
 
-    params = _params(params)
+    params = params_or_load(params)
     cfg: scfg.SplitConfig = scfg.load("split_steering", scfg.SplitConfig, params)
     mcfg: scfg.MetricsConfig = scfg.load("steering_metrics", scfg.MetricsConfig, params)
-    angles = _torcs(params).sensors.track_angles_deg
+    angles = torcs_config(params).sensors.track_angles_deg
     tables, rep = features.split_tables(io.read_parquet(inp), cfg, angles)
     train = tables["train"]
     clean_expert = train[(train[sc.SCENARIO] == "D1") & (train[sc.NOISE] == 0.0)]
@@ -251,7 +249,7 @@ def run_train(
     ``configure_steering``) must agree with params.yaml."""
     from pernn.steering.train import group_config, model_tags, train_seed
 
-    params = _params(params)
+    params = params_or_load(params)
     if resolved_path is not None:
         runs.check_resolved(resolved_path, scfg.resolved(params, model))
     split_cfg: scfg.SplitConfig = scfg.load("split_steering", scfg.SplitConfig, params)
@@ -278,7 +276,7 @@ def run_train(
         },
         dataset={"name": "steering train+val", "source": processed_dir, "digest": version},
     )
-    tracker = _tracker(params)
+    tracker = tracker_for(params)
 
     def params_for_seed(seed: int) -> dict[str, Any]:
         return flatten(
@@ -329,7 +327,7 @@ def run_train(
 
 
 # --- evaluation ------------------------------------------------------------------------------
-def _eval_context(
+def eval_context(
     params: Mapping[str, Any], split_report: Path
 ) -> tuple[scfg.EvaluateConfig, scfg.MetricsConfig, dict[str, Any], float, list[str]]:
     cfg: scfg.EvaluateConfig = scfg.load("evaluate_steering", scfg.EvaluateConfig, params)
@@ -350,7 +348,7 @@ def harness(
 ) -> Any:
     from pernn.steering.live import Harness
 
-    tcfg = _torcs(params)
+    tcfg = torcs_config(params)
     alpha = float(split["entropy_alpha_cmd"])
     angles = tcfg.sensors.track_angles_deg
     return Harness(cfg, tcfg, mcfg, alpha, steer_lock, angles, protocol)
@@ -383,8 +381,8 @@ def run_evaluate(
     from pernn.steering.live import LiveJob, run_jobs
     from pernn.steering.policy import NetSteer, NumpyNet, TorchSteer
 
-    params = _params(params)
-    cfg, mcfg, split, steer_lock, tracks = _eval_context(params, split_report)
+    params = params_or_load(params)
+    cfg, mcfg, split, steer_lock, tracks = eval_context(params, split_report)
     features = list(split["features"])
     trained = io.read_json(train_metrics)["seeds"]
     seeds = sorted(int(s) for s in trained)
@@ -447,7 +445,7 @@ def _log_evaluation(
 ) -> None:
     """Live and test metrics into the seed runs; mean/sd and the per-track table into the
     model's parent run."""
-    tracker = _tracker(params)
+    tracker = tracker_for(params)
     if not tracker.enabled:
         return
     parent_id = None
@@ -477,9 +475,9 @@ def run_evaluate_expert(
     from pernn.steering.control import expert_steer
     from pernn.steering.live import run_jobs
 
-    params = _params(params)
-    cfg, mcfg, split, steer_lock, tracks = _eval_context(params, split_report)
-    tcfg = _torcs(params)
+    params = params_or_load(params)
+    cfg, mcfg, split, steer_lock, tracks = eval_context(params, split_report)
+    tcfg = torcs_config(params)
     jobs = live_jobs(EXPERT, [-1], tracks, list(cfg.scenarios))
     episodes, traces, speed = run_jobs(
         jobs, lambda _job: expert_steer, harness(params, cfg, mcfg, split, steer_lock), progress
@@ -500,7 +498,7 @@ def run_evaluate_expert(
         "live_speed": speed,
     }
     io.write_json(result, metrics_path)
-    tracker = _tracker(params)
+    tracker = tracker_for(params)
     if tracker.enabled:
         tags = {
             "case_study": EXPERIMENT,
@@ -528,7 +526,7 @@ def run_report(
 ) -> str:
     from pernn.steering import report
 
-    params = _params(params)
+    params = params_or_load(params)
     train_cfg: scfg.TrainSteeringConfig = scfg.load(
         "train_steering", scfg.TrainSteeringConfig, params
     )
@@ -583,8 +581,8 @@ def drive_one(
     from pernn.steering.live import LiveJob, run_jobs
     from pernn.steering.policy import NetSteer, NumpyNet
 
-    params = _params(params)
-    cfg, mcfg, split, steer_lock, _tracks = _eval_context(params, split_report)
+    params = params_or_load(params)
+    cfg, mcfg, split, steer_lock, _tracks = eval_context(params, split_report)
     if scenario not in cfg.scenarios:
         raise ConfigError(f"unknown scenario {scenario!r}; have {sorted(cfg.scenarios)}")
     if model == EXPERT:
@@ -600,194 +598,3 @@ def drive_one(
 
 
 # --- DAgger ----------------------------------------------------------------------------------
-def run_dagger(
-    params: Mapping[str, Any] | None,
-    model: str,
-    processed_dir: Path,
-    split_report: Path,
-    out_dir: Path,
-    data_dir: Path,
-    metrics_path: Path,
-    resolved_path: Path | None = None,
-    progress: bool = True,
-) -> dict[str, Any]:
-    """DAgger for one model (stage ``dagger_steering@<model>``), one chain per seed: round 0
-    drives the expert alone in the live harness (beta 1: the harness demonstrations, shared
-    by the seeds); round ``r >= 1`` drives the previous round's policy (round 0's policy is
-    trained on the demonstrations and round 0's data), mixed with beta ``r``, on the model's
-    training tracks only; every visited tick is labelled with the hosted expert's command,
-    the rounds are aggregated and the model is retrained (its phases as configured). The final
-    round's policy goes to ``out_dir/seed_<k>/`` (as ``train_steering`` writes it, so the
-    evaluation is the same), every round's to ``seed_<k>/rounds/<r>/``; each round's rows to
-    ``data_dir``; per-round figures (on-policy MAE, distance, ticks) to ``metrics_path`` and
-    to a nested MLflow run per round (tags ``training: dagger``, ``round``)."""
-    from pernn.steering import dagger
-    from pernn.steering.data import read_split, stride_rows, to_split
-    from pernn.steering.policy import NetSteer, NumpyNet
-    from pernn.steering.train import group_config, model_tags, train_seed
-
-    params = _params(params)
-    if resolved_path is not None:
-        runs.check_resolved(resolved_path, scfg.resolved(params, model))
-    dcfg = from_dict(dagger.DaggerConfig, params.get(dagger.SECTION) or {}, where=dagger.SECTION)
-    split_cfg: scfg.SplitConfig = scfg.load("split_steering", scfg.SplitConfig, params)
-    clean_cfg: scfg.CleanConfig = scfg.load("clean_torcs", scfg.CleanConfig, params)
-    entry, train_cfg, config_info = tuned_configuration(params, model, None)
-    cfg, mcfg, split, steer_lock, _test_tracks = _eval_context(params, split_report)
-    h = harness(params, cfg, mcfg, split, steer_lock)
-    angles = _torcs(params).sensors.track_angles_deg
-    tracks = list(dagger.training_tracks(split, entry.train_set))
-    features = list(sc.expand_features(split_cfg.features))
-    physics, car = resolve_physics(params)
-    seeds = list(train_cfg.seeds)
-    import torch
-
-    torch.set_num_threads(train_cfg.threads)
-
-    def table_of(rows: pd.DataFrame) -> pd.DataFrame:
-        table, _rep = dagger.training_table(rows, split_cfg, clean_cfg, angles, tracks)
-        return stride_rows(table, dcfg.stride)
-
-    demos = read_split(processed_dir, "train", features, tracks)
-    demos = stride_rows(demos, train_cfg.stride)
-    columns = list(demos.columns)
-    val = to_split(
-        stride_rows(read_split(processed_dir, "val", features), train_cfg.stride),
-        features,
-        physics,
-        train_cfg.phase2_data,
-    )
-    with io.atomic_dir(data_dir) as data_tmp:
-        t0 = time.perf_counter()
-        first = dagger.collect(
-            None, 0, dcfg, tracks, tracks, h, driver="expert", progress=progress
-        )
-        expert_rows = table_of(first.rows)
-        io.write_parquet(expert_rows, data_tmp / "round_0.parquet")
-        shared = {"round": 0, "beta": dcfg.beta_of(0), **dagger.round_summary(first)}
-        log.info(
-            "%s: round 0 (expert, %d ticks) in %.0f s",
-            model,
-            first.ticks,
-            time.perf_counter() - t0,
-        )
-
-        version = data_version(processed_dir)
-        ctx = runs.RunContext(
-            case_study=EXPERIMENT,
-            data_version=version,
-            git_commit=git_commit(),
-            dvc_stage=os.environ.get("PERNN_DVC_STAGE", f"dagger_steering@{model}"),
-            tuned=bool(config_info["tuned"]),
-            extra_tags={**choice_tags(config_info), "training": "dagger"},
-            dataset={"name": "steering train+val", "source": processed_dir, "digest": version},
-        )
-        tracker = _tracker(params)
-
-        def params_for_seed(seed: int) -> dict[str, Any]:
-            return flatten(
-                {
-                    "model": to_dict(entry),
-                    "train": train_cfg.loggable(),
-                    "schedule": to_dict(train_cfg.schedules.get(entry.schedule, ())),
-                    "dagger": to_dict(dcfg),
-                    "train_tracks": tracks,
-                    "seed": seed,
-                }
-            )
-
-        def train_chain(seed: int, out: Path, run: Run) -> dict[str, Any]:
-            aggregate = expert_rows
-            rounds: list[dict[str, Any]] = []
-            summary: dict[str, Any] = {}
-            policy = None
-            for r in range(dcfg.rounds):
-                info: dict[str, Any]
-                if r == 0:
-                    info = dict(shared)
-                else:
-                    data = dagger.collect(
-                        policy, r, dcfg, tracks, tracks, h, model_seed=seed, progress=progress
-                    )
-                    new = table_of(data.rows)
-                    io.write_parquet(new, data_tmp / f"round_{r}_seed_{seed}.parquet")
-                    aggregate = pd.concat([aggregate, new], ignore_index=True)
-                    info = {"round": r, "beta": dcfg.beta_of(r), **dagger.round_summary(data)}
-                parts = [demos] if dcfg.demonstrations else []
-                frame = pd.concat([*parts, aggregate[columns]], ignore_index=True)
-                for col in (sc.SOURCE, sc.FORMAT, sc.SCENARIO, sc.TRACK, sc.CATEGORY):
-                    if col in frame:
-                        frame[col] = frame[col].astype(str).astype("category")
-                train = to_split(frame, features, physics, train_cfg.phase2_data)
-                round_dir = out / "rounds" / str(r)
-                round_dir.mkdir(parents=True)
-                tags = {**ctx.tags(), **model_tags(model, entry, len(tracks)), "round": r}
-                with tracker.run(
-                    f"{model}-seed{seed}-round{r}", {**tags, "seed": seed}, run
-                ) as rr:
-                    summary = train_seed(
-                        model, entry, train, val, train_cfg, physics, seed, round_dir, rr
-                    )
-                    info["train_rows"] = len(train)
-                    info["val"] = summary["val"]
-                    rr.log_metrics(_round_metrics(info))
-                rounds.append(info)
-                policy = NetSteer(NumpyNet.load(round_dir / "policy.npz"), features)
-            if dcfg.final_drive:
-                last = dcfg.rounds
-                final_cfg = dataclasses.replace(dcfg, rounds=last + 1, beta=(*dcfg.beta, 0.0))
-                data = dagger.collect(
-                    policy, last, final_cfg, tracks, tracks, h, model_seed=seed, progress=progress
-                )
-                rounds.append(
-                    {"round": last, "beta": 0.0, "final": True, **dagger.round_summary(data)}
-                )
-                run.log_metrics(_round_metrics(rounds[-1], prefix="train_tracks/"))
-            final = out / "rounds" / str(dcfg.rounds - 1)
-            for f in ("model.pt", "policy.npz", "history.csv"):
-                shutil.copy2(final / f, out / f)
-            summary = dict(summary)
-            summary["rounds"] = rounds
-            return summary
-
-        summaries = runs.train_seeds(
-            model,
-            seeds,
-            out_dir,
-            train_chain,
-            tracker,
-            ctx,
-            model_tags(model, entry, len(tracks)),
-            {**group_config(entry, train_cfg), "dagger": to_dict(dcfg)},
-            params_for_seed,
-            {"val": len(val)},
-        )
-    result = {
-        "model": model,
-        "training": "dagger",
-        "train_set": entry.train_set,
-        "n_tracks": len(tracks),
-        "tracks": tracks,
-        "car": car,
-        "physics": physics,
-        "config": config_info,
-        "dagger": to_dict(dcfg),
-        "seeds": summaries,
-    }
-    io.write_json(result, metrics_path)
-    return result
-
-
-def _round_metrics(info: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
-    """A round's figures as flat MLflow metrics (on-policy MAE and distance per scenario)."""
-    out: dict[str, float] = {}
-    for k in ("ticks", "train_rows"):
-        if k in info:
-            out[prefix + k] = float(info[k])
-    for scen, v in info.items():
-        if isinstance(v, Mapping) and "distance_m_mean" in v:
-            out[f"{prefix}{scen}/distance_m"] = float(v["distance_m_mean"])
-            out[f"{prefix}{scen}/policy_mae"] = float(v["policy_mae"])
-    for k, v in (info.get("val") or {}).items():
-        out[f"{prefix}val/{k}"] = float(v)
-    return out

@@ -157,3 +157,36 @@ def test_driving_on_a_validation_or_test_track_is_refused(setup):
             dg.collect(
                 setup.policy, 1, CFG, [TRACK, track], setup.allowed, setup.harness, progress=False
             )
+
+
+def test_the_expert_takes_over_near_the_edge_and_the_round_goes_on(setup):
+    """The pure-pursuit heuristic alone leaves g-track-1 within 600 m; with the takeover the
+    expert steers from |trackPos| > 0.9 back to 0.5, so the episode reaches its cap. The
+    takeover column follows the hysteresis on each row's own trackPos and angle, the car got
+    the expert's command exactly there, the policy's elsewhere, and every row keeps the label."""
+    cfg = dataclasses.replace(
+        CFG,
+        beta=(1.0, 0.0),
+        episodes={"empty": 1},
+        max_distance_m=600.0,
+        takeover=dg.TakeoverConfig(enter_trackpos=0.9, exit_trackpos=0.5),
+    )
+    without = dg.collect(
+        setup.policy, 1, dataclasses.replace(cfg, takeover=None), [TRACK], setup.allowed,
+        setup.harness, progress=False,
+    )  # fmt: skip
+    assert without.episodes["status"].tolist() == ["left track"]
+    got = dg.collect(setup.policy, 1, cfg, [TRACK], setup.allowed, setup.harness, progress=False)
+    ep, rows = got.episodes.iloc[0], got.rows
+    assert ep["status"] == "max distance" and ep["takeovers"] >= 1
+    assert 0.0 < ep["takeover_fraction"] < 1.0
+    assert ep["policy_distance_m"] < ep["distance_m"]  # the policy's own distance: 1st takeover
+    assert cfg.takeover is not None
+    hysteresis = dg.Takeover(cfg.takeover)
+    pos, angle = rows[sc.TRACK_POS], rows[sc.ANGLE]
+    want = [hysteresis.update(p, a) for p, a in zip(pos, angle, strict=True)]
+    taken = rows[dg.TAKEOVER].to_numpy() == 1
+    np.testing.assert_array_equal(taken, want)
+    np.testing.assert_array_equal(rows[dg.APPLIED][taken], rows[sc.STEER][taken])
+    np.testing.assert_array_equal(rows[dg.APPLIED][~taken], rows[dg.POLICY][~taken])
+    assert rows[dg.POLICY].notna().all()  # the policy answered on every tick, also when overruled

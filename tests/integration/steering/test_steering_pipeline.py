@@ -12,7 +12,7 @@ import pytest
 
 from pernn import io
 from pernn.config import load_params
-from pernn.steering import stages
+from pernn.steering import dagger_stage, stages
 from pernn.torcs.collect import collect
 from pernn.torcs.config import CollectConfig, ScenarioConfig
 
@@ -81,7 +81,7 @@ def run(tmp_path_factory, torcs_cfg):
             m / "train" / f"{model}.json", root / "results" / model, m / "eval" / f"{model}.json",
             progress=False,
         )  # fmt: skip
-    out["dagger/pernn"] = stages.run_dagger(
+    out["dagger/pernn"] = dagger_stage.run_dagger(
         p, "pernn", root / "processed", d / "split.json", root / "models_dagger" / "pernn",
         root / "dagger_data" / "pernn", m / "dagger" / "pernn.json", progress=False,
     )  # fmt: skip
@@ -192,12 +192,30 @@ def test_dagger_rounds_on_the_training_track_with_mlflow_and_report(run):
         assert rounds[0]["beta"] == 1.0 and rounds[1]["beta"] == 0.0 and rounds[2]["final"]
         assert rounds[1]["train_rows"] > rounds[0]["train_rows"]  # the aggregate grows
         assert rounds[1]["empty"]["policy_mae"] >= 0  # round 1 drove round 0's policy
+        # params.yaml's select: val_distance: each round's policy drove the validation track
+        # (empty road and traffic), the farthest is returned (a tie: the later round)
+        drives = [r["val_drive"] for r in rounds[:2]]
+        assert all(v["tracks"] == [VAL] for v in drives)
+        chosen = dg["seeds"][seed]["selected_round"]
+        dist = [v["distance_m"] for v in drives]
+        assert dist[chosen] == max(dist) and (chosen == 1 or dist[1] < dist[0])
         d = root / "models_dagger" / "pernn" / f"seed_{seed}"
-        assert (d / "policy.npz").read_bytes() == (d / "rounds" / "1" / "policy.npz").read_bytes()
+        want = (d / "rounds" / str(chosen) / "policy.npz").read_bytes()
+        assert (d / "policy.npz").read_bytes() == want
     rows = sorted(p.name for p in (root / "dagger_data" / "pernn").glob("*.parquet"))
-    assert rows == ["round_0.parquet", "round_1_seed_0.parquet", "round_1_seed_1.parquet"]
+    assert rows == [
+        "round_0.parquet", "round_1_seed_0.parquet", "round_1_seed_1.parquet",
+        "validation.parquet",
+    ]  # fmt: skip
     ticks = pd.read_parquet(root / "dagger_data" / "pernn" / "round_1_seed_0.parquet")
     assert set(ticks["track"].astype(str)) == {TRAIN} and (ticks["round"] == 1).all()
+    assert {"takeover", "policy_steer"} <= set(ticks.columns)
+    # validation: the expert alone in the harness on the validation track, never training data
+    val = pd.read_parquet(root / "dagger_data" / "pernn" / "validation.parquet")
+    assert set(val["track"].astype(str)) == {VAL}
+    for name in rows[:-1]:
+        part = pd.read_parquet(root / "dagger_data" / "pernn" / name, columns=["track"])
+        assert VAL not in set(part["track"].astype(str)), name
     e = out["eval_dagger/pernn"]["summary"]
     assert e["empty/episodes"]["mean"] == 1 and e["empty/distance_m"]["mean"] > 0
     client = mlflow.MlflowClient()

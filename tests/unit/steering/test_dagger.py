@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 
 from pernn.config import from_dict, load_params
 from pernn.errors import ConfigError, DataError, SimulatorError
@@ -61,6 +63,8 @@ def test_config_is_strict_and_checks_its_values():
         ({"rounds": 1, "beta": [1.0], "episodes": {}}, "at least one"),
         ({"rounds": 1, "beta": [1.0], "max_ticks_per_round": 0}, "max_ticks_per_round"),
         ({"rounds": 1, "beta": [1.0], "max_distance_m": 0}, "max_distance_m"),
+        ({"rounds": 1, "beta": [1.0], "select": "best"}, "select"),
+        ({"rounds": 1, "beta": [1.0], "validation": "test"}, "validation"),
     ]
     for raw, msg in bad:
         with pytest.raises(ConfigError, match=msg):
@@ -68,6 +72,15 @@ def test_config_is_strict_and_checks_its_values():
 
 
 # --- the mixture -----------------------------------------------------------------------------
+def test_the_configured_dagger_is_what_params_yaml_says():
+    cfg = from_dict(dg.DaggerConfig, PARAMS[dg.SECTION], dg.SECTION)
+    assert cfg.select == "val_distance" and cfg.validation == "harness"
+    assert cfg.takeover is not None and cfg.takeover.enter_trackpos == 0.95
+    assert dg.best_round([100.0, 900.0, 900.0, 300.0]) == 2  # a tie: the later round
+    with pytest.raises(ValueError, match="no round"):
+        dg.best_round([])
+
+
 def test_mix_is_the_expert_at_one_the_policy_at_zero_and_linear_between():
     assert dg.mix(1.0, 0.3, math.nan) == 0.3  # no policy needed when the expert drives
     assert dg.mix(0.0, 0.3, -0.5) == -0.5
@@ -78,7 +91,10 @@ def test_mixed_steer_labels_with_the_expert_and_records_every_tick():
     steer = dg.MixedSteer(lambda o: 3.0, beta=0.5)  # the policy's command is clipped to 1
     assert steer(obs(0.2)) == pytest.approx(0.6)
     assert steer(obs(-0.4)) == pytest.approx(0.3)
-    assert steer.records == [(0.2, 1.0, pytest.approx(0.6)), (-0.4, 1.0, pytest.approx(0.3))]
+    assert steer.records == [
+        (0.2, 1.0, pytest.approx(0.6), 0.0),
+        (-0.4, 1.0, pytest.approx(0.3), 0.0),
+    ]
     expert_only = dg.MixedSteer(None, beta=1.0)
     assert expert_only(obs(-0.7)) == -0.7
     assert math.isnan(expert_only.records[0][1])
@@ -86,6 +102,34 @@ def test_mixed_steer_labels_with_the_expert_and_records_every_tick():
         dg.MixedSteer(None, beta=0.9)
     with pytest.raises(SimulatorError, match="hosted expert"):
         expert_only(obs(None))
+
+
+def obs_at(expert: float, track_pos: float, angle: float = 0.0) -> Observation:
+    o = obs(expert)
+    o.array[sc.INDEX[sc.TRACK_POS]] = track_pos
+    o.array[sc.INDEX[sc.ANGLE]] = angle
+    return o
+
+
+def test_takeover_gives_the_expert_the_wheel_near_the_edge_until_the_car_is_back():
+    cfg = dg.TakeoverConfig(enter_trackpos=0.8, exit_trackpos=0.4, enter_angle_rad=0.5)
+    steer = dg.MixedSteer(lambda o: -0.3, beta=0.0, takeover=cfg)
+    path = [(0.5, 0.0), (-0.85, 0.0), (-0.6, 0.0), (-0.3, 0.3), (-0.3, 0.1), (0.2, 0.6)]
+    applied = [steer(obs_at(0.7, p, a)) for p, a in path]
+    # the policy, the expert from |trackPos| > 0.8 until |trackPos| < 0.4 and |angle| < 0.2,
+    # the policy again, the expert at |angle| > 0.5
+    assert applied == [-0.3, 0.7, 0.7, 0.7, -0.3, 0.7]
+    assert [r[3] for r in steer.records] == [0.0, 1.0, 1.0, 1.0, 0.0, 1.0]
+    assert all(r[0] == 0.7 and r[1] == -0.3 for r in steer.records)  # label and policy kept
+    expert = dg.MixedSteer(None, beta=1.0, takeover=cfg)  # the expert needs no takeover
+    expert(obs_at(0.7, 0.95))
+    assert expert.records[0][3] == 0.0
+    for bad in ({"enter_trackpos": 0.3, "exit_trackpos": 0.4}, {"enter_trackpos": 1.2},
+                {"exit_angle_rad": 0.6}):  # fmt: skip
+        with pytest.raises(ConfigError, match="takeover"):
+            from_dict(dg.TakeoverConfig, bad, "takeover")
+    cfg2 = from_dict(dg.DaggerConfig, {"rounds": 1, "beta": [1], "takeover": {}}, dg.SECTION)
+    assert cfg2.takeover == dg.TakeoverConfig()
 
 
 def test_pursuit_steer_aims_at_the_end_of_the_longest_finder():
@@ -168,7 +212,9 @@ def test_episode_rows_are_canonical_rows_with_the_expert_label(ingested):
     v = ep.values
     assert v is not None
     job = dg.DaggerJob(LiveJob("m", 0, "g-track-1", "traffic", 5), 2, 0.5, 1, "D2", max_ticks=5)
-    records = np.column_stack([v[:5, sc.INDEX[sc.STEER]], np.full(5, 0.1), np.full(5, 0.2)])
+    records = np.column_stack(
+        [v[:5, sc.INDEX[sc.STEER]], np.full(5, 0.1), np.full(5, 0.2), [0, 0, 1, 1, 0]]
+    )
     rows = dg.episode_rows(ep, records, job)
     canonical = list(ingested[0].columns)
     assert list(rows.columns) == canonical + list(dg.DAGGER_COLUMNS)
@@ -179,11 +225,12 @@ def test_episode_rows_are_canonical_rows_with_the_expert_label(ingested):
     assert set(rows[sc.EPISODE_ID]) == {"dagger/2/traffic/g-track-1/001"}
     assert set(rows[sc.SCENARIO]) == {"D2"} and set(rows[dg.LIVE_SCENARIO]) == {"traffic"}
     assert rows[dg.APPLIED].tolist() == [0.2] * 5 and rows[dg.POLICY].tolist() == [0.1] * 5
+    assert rows[dg.TAKEOVER].tolist() == [0, 0, 1, 1, 0]
     for col, dtype in zip(canonical, ingested[0].dtypes, strict=True):
         if not isinstance(dtype, pd.CategoricalDtype):  # strings become categories later
             assert rows[col].dtype == dtype, col
     with pytest.raises(DataError, match="7 steering calls but only 6 ticks"):
-        dg.episode_rows(ep, np.zeros((7, 3)), job)
+        dg.episode_rows(ep, np.zeros((7, 4)), job)
 
 
 def dagger_rows(table: pd.DataFrame, round_: int, track: str = "g-track-1") -> pd.DataFrame:
@@ -195,6 +242,7 @@ def dagger_rows(table: pd.DataFrame, round_: int, track: str = "g-track-1") -> p
     rows[dg.LIVE_SCENARIO] = "empty"
     rows[dg.APPLIED] = rows[sc.STEER]
     rows[dg.POLICY] = np.nan
+    rows[dg.TAKEOVER] = np.int8(0)
     return dg.aggregate(None, rows)
 
 
@@ -280,6 +328,9 @@ def test_round_summary_gives_ticks_distance_and_on_policy_error_per_scenario():
             "distance_m": [300.0, 100.0, 200.0],
             "status": ["max distance", "left track", "left track"],
             "policy_mae": [0.1, 0.2, 0.4],
+            "policy_distance_m": [300.0, 50.0, 200.0],
+            "takeovers": [0, 2, 0],
+            "takeover_fraction": [0.0, 0.5, 0.0],
         }
     )
     out = dg.round_summary(dg.RoundData(pd.DataFrame(index=range(220)), episodes, 2.0))
@@ -290,4 +341,21 @@ def test_round_summary_gives_ticks_distance_and_on_policy_error_per_scenario():
         "distance_m_mean": 150.0,
         "left_track": 2,
         "policy_mae": pytest.approx(0.3),
+        "policy_distance_m_mean": 125.0,
+        "takeovers": 2,
+        "takeover_fraction": pytest.approx(25 / 120),
+        "km_per_takeover": pytest.approx(0.15),
     }
+    assert math.isnan(out["empty"]["km_per_takeover"])  # no takeover: not a number of km
+
+
+def test_the_dagger_stage_depends_on_every_key_it_runs_with_but_the_model_list():
+    """dvc.yaml lists dagger_steering's keys one by one, so that adding a model adds its
+    stage without rerunning the others; a new key must be added there too (else changing it
+    would not rerun the stage)."""
+    dvc = yaml.safe_load((Path(__file__).parents[3] / "dvc.yaml").read_text())
+    declared = dvc["stages"]["dagger_steering"]["do"]["params"]
+    section = dg.SECTION
+    keys = {p.removeprefix(f"{section}.") for p in declared if p.startswith(f"{section}.")}
+    assert section not in declared  # not the whole section (it holds the model list)
+    assert keys == {f.name for f in dataclasses.fields(dg.DaggerConfig)} - {"models"}
