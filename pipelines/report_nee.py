@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from pernn.nee.stages import run_report
+from pernn.nee.scoring_stages import run_report
 from pernn.stage import stage
 
 

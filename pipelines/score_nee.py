@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from pernn.nee.stages import run_score
+from pernn.nee.scoring_stages import run_score
 from pernn.stage import stage
 
 
@@ -18,8 +18,12 @@ def main(
     train_metrics: Annotated[Path, typer.Option(help="folder of the training summaries")],
     scores: Annotated[Path, typer.Option(help="long score table (CSV)")],
     metrics: Annotated[Path, typer.Option(help="summary and variant choices (JSON)")],
+    record_results: Annotated[
+        Path | None,
+        typer.Option(help="folder of the whole-record models' gap fills (nee_record.models)"),
+    ] = None,
 ) -> None:
-    run_score(None, results, train_metrics, scores, metrics)
+    run_score(None, results, train_metrics, scores, metrics, record_results)
 
 
 if __name__ == "__main__":

@@ -79,3 +79,15 @@ def test_pipeline_outputs_do_not_make_the_commit_dirty_but_code_does(repo):
     assert git_commit(repo) == clean
     (repo / "src" / "m.py").write_text("x = 2\n")  # an uncommitted code change
     assert git_commit(repo) == f"{clean}-dirty"
+
+
+@pytest.mark.parametrize(
+    "key", ["seconds", "samples_per_second", "ticks_per_s", "wall_s", "run_id", "git_commit"]
+)
+def test_timing_and_run_keys_are_volatile(key):
+    assert repro.VOLATILE.search(key), key
+
+
+@pytest.mark.parametrize("key", ["mae", "val_mae", "distance_m", "per_track", "secondary"])
+def test_result_keys_are_compared(key):
+    assert not repro.VOLATILE.search(key), key

@@ -65,11 +65,57 @@ def evaluate(model: Annotated[str, typer.Option(help="an entry of params nee_mod
     typer.echo(f"{model}: test MAE {s['test/mae']['mean']:.4f} ± {s['test/mae']['sd']:.4f}")
 
 
+@app.command("train-record")
+@stage
+def train_record(
+    model: Annotated[str, typer.Option(help="an entry of nee_record.models")],
+) -> None:
+    """Train the whole-record gap-filler of a model: one per fold of gaps and seed
+    (models/nee_record/<model>/, docs/nee.md)."""
+    from pernn.nee.record import run_train_record
+
+    result = run_train_record(
+        None,
+        model,
+        Path("data/processed/nee/gaps.parquet"),
+        Path("models/nee_record") / model,
+        Path("metrics/nee/record/train") / f"{model}.json",
+        Path("params/tuned_nee") / f"{model}.yaml",
+    )
+    for j, fold in result["folds"].items():
+        typer.echo(
+            f"{model} fold {j}: {fold['gaps']} gaps, {fold['train_rows']} training rows, "
+            f"{fold['holdout_rows']} held out"
+        )
+
+
+@app.command("evaluate-record")
+@stage
+def evaluate_record(
+    model: Annotated[str, typer.Option(help="an entry of nee_record.models")],
+) -> None:
+    """Fill every gap with the whole-record model of its fold, every seed."""
+    from pernn.nee.record import run_evaluate_record
+
+    result = run_evaluate_record(
+        None,
+        model,
+        Path("models/nee_record") / model,
+        Path("metrics/nee/record/train") / f"{model}.json",
+        Path("data/processed/nee/gaps.parquet"),
+        Path("results/nee_record") / model,
+        Path("metrics/nee/record/eval") / f"{model}.json",
+    )
+    typer.echo(
+        f"{model}: seeds {sorted(result['seeds'])} filled {sum(result['folds'].values())} gaps"
+    )
+
+
 @app.command()
 @stage
 def score() -> None:
     """Score every gap filler on the same points; choose fill variants on validation gaps."""
-    from pernn.nee.stages import run_score
+    from pernn.nee.scoring_stages import run_score
 
     result = run_score(
         None,
@@ -77,6 +123,7 @@ def score() -> None:
         Path("metrics/nee/train"),
         Path("results/nee_scores/scores.csv"),
         Path("metrics/nee/gaps.json"),
+        Path("results/nee_record"),
     )
     for model, per_label in result["choices"].items():
         typer.echo(f"{model}: " + ", ".join(f"{k} {v}" for k, v in per_label.items()))
@@ -86,7 +133,7 @@ def score() -> None:
 @stage
 def report() -> None:
     """Write reports/nee.md from the evaluation outputs."""
-    from pernn.nee.stages import run_report
+    from pernn.nee.scoring_stages import run_report
 
     run_report(
         None,

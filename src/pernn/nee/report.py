@@ -22,6 +22,7 @@ import pandas as pd
 from pernn import io
 from pernn.metrics import AUTHORS_MMD_GAMMA
 from pernn.nee import paper
+from pernn.nee.record import SUFFIX as RECORD_SUFFIX
 from pernn.report import (
     Column,
     Table,
@@ -78,6 +79,10 @@ def name(key: str, cfg: ReportNeeConfig) -> str:
     """Display name of a model, a reference or a fill variant (``pernn:reco_cal``); a model's
     chosen variant (``pernn:chosen``) is shown by the model's name alone."""
     base, _, mode = key.partition(":")
+    if base.endswith(RECORD_SUFFIX) and base not in cfg.display and base not in DISPLAY:
+        return name(base.removesuffix(RECORD_SUFFIX) + (":" + mode if mode else ""), cfg) + (
+            " (whole record)"
+        )
     label = cfg.display.get(base, DISPLAY.get(base, base))
     suffix = {"reco": " (Reco, driver-only)", "reco_cal": " (Reco, calibrated)"}
     return label + suffix.get(mode, "")
@@ -99,6 +104,8 @@ class Inputs:
     features: dict[str, str] = field(default_factory=dict)  # model -> its driver set's name
     scores: dict[str, Any] = field(default_factory=dict)  # score_nee's summary and choices
     gap_counts: dict[str, dict[str, int]] = field(default_factory=dict)  # split -> label -> n
+    # model -> train_nee_record's metrics (fold design), for the models scored as whole-record
+    record: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def config_label(self, model: str) -> str:
         """``tuned`` when the model was trained at its tuned configuration, else ``default``."""
@@ -127,8 +134,23 @@ def load_inputs(models: Sequence[str], metrics_root: Path, gaps_path: Path) -> I
     }
     reference = io.read_json(metrics_root / "reference.json")
     scores = io.read_json(metrics_root / "gaps.json")
+    record = {}  # the whole-record fillers score_nee scored: their fold design
+    for key in scores.get("choices", {}):
+        if key.endswith(RECORD_SUFFIX) and key not in summaries:
+            base = key.removesuffix(RECORD_SUFFIX)
+            record[base] = io.read_json(metrics_root / "record" / "train" / f"{base}.json")
+            features[key] = features.get(base, str(record[base].get("features", "paper")))
     return Inputs(
-        summaries, reference, parameters, labels, sorted(seeds), configs, features, scores, counts
+        summaries,
+        reference,
+        parameters,
+        labels,
+        sorted(seeds),
+        configs,
+        features,
+        scores,
+        counts,
+        record,
     )
 
 
@@ -158,6 +180,8 @@ def config_labels(inp: Inputs, cfg: ReportNeeConfig) -> dict[str, str]:
     out = {}
     for m in inp.summaries:
         out[name(m, cfg)] = inp.config_label(m)
+        if m in inp.record:
+            out[name(m + RECORD_SUFFIX, cfg)] = inp.config_label(m)
     for r in ("persistence", *inp.reference):
         out[name(r, cfg)] = "–"
     return out
@@ -270,9 +294,10 @@ def gap_rows(
     for m in inp.summaries if models is None else models:
         if chosen.empty:
             break
-        sel = chosen[(chosen["filler"] == f"{m}:chosen") & (chosen["view"] == view)]
-        if not sel.empty:
-            rows.append((name(m, cfg), _gap_stats(sel)))
+        for key in (m, m + RECORD_SUFFIX) if m in inp.record else (m,):
+            sel = chosen[(chosen["filler"] == f"{key}:chosen") & (chosen["view"] == view)]
+            if not sel.empty:
+                rows.append((name(key, cfg), _gap_stats(sel)))
     present = set(summary["filler"]) if not summary.empty else set()
     for r in (*REFERENCE_ORDER, *sorted(set(inp.reference) - set(REFERENCE_ORDER))):
         if r in present:
@@ -332,17 +357,18 @@ def choices_markdown(inp: Inputs, cfg: ReportNeeConfig) -> str:
     head = ["model", *inp.gap_labels]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in inp.summaries:
-        per = choices.get(m, {})
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    name(m, cfg),
-                    *(variant_name(per[lb]) if lb in per else "–" for lb in inp.gap_labels),
-                ]
+        for key in (m, m + RECORD_SUFFIX) if m in inp.record else (m,):
+            per = choices.get(key, {})
+            lines.append(
+                "| "
+                + " | ".join(
+                    [
+                        name(key, cfg),
+                        *(variant_name(per[lb]) if lb in per else "–" for lb in inp.gap_labels),
+                    ]
+                )
+                + " |"
             )
-            + " |"
-        )
     return "\n".join(lines) + "\n"
 
 
@@ -407,6 +433,8 @@ def findings(inp: Inputs, cfg: ReportNeeConfig) -> list[str]:
             "task is close to persistence because NEE_t is an input."
         )
     out += gap_findings(inp, cfg)
+    if cfg.gap_model in inp.record:
+        out += gap_findings(inp, cfg, cfg.gap_model + RECORD_SUFFIX, best=False)
     return out
 
 
@@ -417,16 +445,22 @@ def _paired(a: Sequence[float], b: Sequence[float]) -> str:
     return f"lower in {wins} of {len(pairs)} placements"
 
 
-def gap_findings(inp: Inputs, cfg: ReportNeeConfig, model: str | None = None) -> list[str]:
-    """Per gap length (test gaps, fallback view): the best filler, and whether ``model``
-    (default ``report_nee.gap_model``; its chosen variant) beats the physics alone, the
-    calibration alone, MDS and the best tree on the same drivers."""
+def gap_findings(
+    inp: Inputs, cfg: ReportNeeConfig, model: str | None = None, best: bool = True
+) -> list[str]:
+    """Per gap length (test gaps, fallback view): the best filler (``best``), and whether
+    ``model`` (default ``report_nee.gap_model``; its chosen variant) beats the physics alone,
+    the calibration alone, MDS and the best tree on the same drivers (for a whole-record model:
+    also its temporal-split self and the best whole-record tree)."""
     model = model or cfg.gap_model
     summary, chosen = score_frame(inp), score_frame(inp, "chosen")
     if summary.empty or chosen.empty:
         return []
     same = models_with(inp, inp.features.get(model, "paper"))
     trees_same = [m for m in same if not inp.parameters.get(m)]
+    temporal = model.removesuffix(RECORD_SUFFIX) if model.endswith(RECORD_SUFFIX) else None
+    if temporal is not None:
+        trees_same += [t + RECORD_SUFFIX for t in trees_same if t in inp.record]
     test = summary[(summary["split"] == "test") & (summary["view"] == "fallback")]
     picked = chosen[chosen["view"] == "fallback"]
     out = []
@@ -446,11 +480,13 @@ def gap_findings(inp: Inputs, cfg: ReportNeeConfig, model: str | None = None) ->
         cands = {k: v for k, v in cands.items() if math.isfinite(v)}
         if not cands:
             continue
-        best = min(cands, key=lambda k: cands[k])
-        own = 100 * _num(rows[best].get("coverage"))
+        top = min(cands, key=lambda k: cands[k])
+        own = 100 * _num(rows[top].get("coverage"))
         text = (
-            f"Gap {label}: best filler {name(best, cfg)} (MAE {fmt(cands[best])}, "
+            f"Gap {label}: best filler {name(top, cfg)} (MAE {fmt(cands[top])}, "
             f"{fmt(own)} % own predictions)"
+            if best
+            else f"Gap {label}, trained on the whole record outside the gaps"
         )
         if model in rows:
             me = rows[model]
@@ -464,6 +500,8 @@ def gap_findings(inp: Inputs, cfg: ReportNeeConfig, model: str | None = None) ->
             rivals: list[str] = [
                 r for r in ("lloyd_taylor", "lloyd_taylor_cal", "mds") if r in rows
             ]
+            if temporal is not None and temporal in rows:
+                rivals.append(temporal)
             trees = [t for t in trees_same if t in rows]
             if trees:
                 rivals.append(min(trees, key=lambda t: _num(rows[t]["mae"])))
@@ -604,6 +642,31 @@ def gap_mae_sections(inp: Inputs, cfg: ReportNeeConfig, tables_dir: Path) -> lis
     return parts
 
 
+def record_paragraph(inp: Inputs, cfg: ReportNeeConfig) -> str:
+    """What the "(whole record)" rows are: the fold design, from train_nee_record's metrics."""
+    if not inp.record:
+        return ""
+    first = next(iter(inp.record.values()))
+    design = first.get("record", {})
+    folds = first.get("folds", {})
+    rows = [int(f["train_rows"]) for f in folds.values()]
+    held = [int(f["holdout_rows"]) for f in folds.values()]
+    names = ", ".join(name(m, cfg) for m in inp.record)
+    return (
+        f'\nRows "(whole record)": {names} trained again on the whole record outside the '
+        f"gaps, as gap-filling tools learn (the temporal rows above learned from the training "
+        f"years only). The gaps are cut into {len(folds)} time blocks by their midpoint; each "
+        "gap is filled by the model of its block, which learned from every row of all three "
+        "splits except those of its block's gaps (partitioning labels hidden within "
+        f"{fmt(float(design.get('label_margin_days', math.nan)))} days of them), "
+        f"{min(rows, default=0):,}–{max(rows, default=0):,} training rows per fold, early "
+        f"stopping on {min(held, default=0):,}–{max(held, default=0):,} held-out rows (whole "
+        f"nights), {len(design.get('seeds', []))} seeds per fold, the temporal model's tuned "
+        "configuration; fill variants chosen on the validation gaps as for every model "
+        "(docs/nee.md).\n"
+    )
+
+
 def days_span(days: float | None) -> str:
     """``evaluate_nee.calibration_days`` in words: 7 -> ``the week``, 10 -> ``the 10 days``."""
     if days is None:
@@ -678,6 +741,7 @@ def write_report(
         "applied to Lloyd-Taylor with the yearly E0 and the training mean rb). † the "
         "partitioning was fitted on all data, gaps included: a reference, not a gap-filler.\n",
         *gap_mae_sections(inp, cfg, tables_dir),
+        record_paragraph(inp, cfg),
         "\n### Test gaps, MAE on the points every filler predicts itself\n",
         gc.markdown(),
         "\n" + points_line(inp, "common") + "\n",

@@ -1,4 +1,7 @@
-"""The NEE stages as library functions (called by ``pipelines/*_nee.py`` and ``pernn nee``)."""
+"""The NEE stages up to evaluation as library functions (called by ``pipelines/*_nee.py`` and
+``pernn nee``): gaps, training, evaluation, the reference fillers. Scoring and the report are in
+:mod:`pernn.nee.scoring_stages`, so that editing them does not change what training depends
+on."""
 
 from __future__ import annotations
 
@@ -16,7 +19,6 @@ from pernn.errors import ConfigError, DataError
 from pernn.nee import config as nc
 from pernn.nee import evaluate as ev
 from pernn.nee import gaps as gapfill
-from pernn.nee import scoring
 from pernn.nee.data import load_splits, read_model_table, site_dir
 from pernn.nee.train import group_config, model_tags, train_seed
 from pernn.overrides import choice_tags, tuned_choice
@@ -28,7 +30,8 @@ log = logging.getLogger(__name__)
 EXPERIMENT = "nee"
 
 
-def _tracker(params: Mapping[str, Any]) -> Tracker:
+def tracker_for(params: Mapping[str, Any]) -> Tracker:
+    """The NEE experiment's MLflow tracker as params.yaml's ``tracking`` section sets it."""
     cfg = from_dict(TrackingConfig, params.get("tracking", {}), where="tracking")
     return Tracker(cfg, EXPERIMENT)
 
@@ -122,7 +125,7 @@ def run_train(
     splits = load_splits(data_cfg, ("train", "val"), features)
     physics = get_section(params, "physics") if "physics" in params else {}
     ctx = run_context(data_cfg, config_info, f"train_nee@{model}")
-    tracker = _tracker(params)
+    tracker = tracker_for(params)
 
     def params_for_seed(seed: int) -> dict[str, Any]:
         return flatten(
@@ -181,7 +184,7 @@ def run_evaluate(
     table = read_model_table(data_cfg)
     gaps = gapfill.index_gaps(table, io.read_parquet(gaps_path))
     nee_mean = float(splits["train"].tensors["nee_next"].mean())
-    tracker = _tracker(params)
+    tracker = tracker_for(params)
     per_seed: dict[int, dict[str, float]] = {}
     run_ids: dict[int, str | None] = {}
     train_summary = io.read_json(train_metrics)
@@ -283,139 +286,3 @@ def run_reference(
             log.info("%s: filled %.1f %% of the gap points", name, 100 * flat["gap/coverage"])
     io.write_json(results, metrics_path)
     return results
-
-
-def gap_fills(models: Sequence[str], results_root: Path) -> dict[scoring.FillerKey, pd.DataFrame]:
-    """Every fill table of ``models`` (all seeds, all modes) and of the references, keyed by
-    filler and seed: the input of :func:`run_score`."""
-    fills: dict[scoring.FillerKey, pd.DataFrame] = {}
-    for m in models:
-        for path in sorted((results_root / m).glob("gapfill_*_seed_*.parquet")):
-            mode, _, seed = path.stem.removeprefix("gapfill_").rpartition("_seed_")
-            key = m if mode == "rollout" else f"{m}:{mode}"
-            fills[scoring.FillerKey(key, int(seed))] = io.read_parquet(path)
-    for path in sorted((results_root / "reference").glob("gapfill_*.parquet")):
-        fills[scoring.FillerKey(path.stem.removeprefix("gapfill_"))] = io.read_parquet(path)
-    return fills
-
-
-def run_score(
-    params: Mapping[str, Any] | None,
-    results_root: Path,
-    train_metrics_root: Path,
-    out_scores: Path,
-    metrics_path: Path,
-) -> dict[str, Any]:
-    """Score every filler on the same points, per placement and seed; choose each model's fill
-    variant on the validation gaps (stage ``score_nee``). Writes the long score table (CSV) and
-    the summary with the choices (JSON)."""
-    params = params or load_params()
-    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
-    cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
-    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
-    fills = gap_fills(train_cfg.models, results_root)
-    # models that need a driver measured with NEE cannot fill a real gap: not in the common set
-    entries = nc.load_models(params)
-    hidden = set(cfg.hidden_in_gaps)
-    blind = {
-        m
-        for m in train_cfg.models
-        if hidden & set(data_cfg.resolve(getattr(entries[m], "features", None)))
-    }
-    outside = {"partition_reco"} | {k.filler for k in fills if k.base in blind}
-    scores = scoring.score(fills, fallback=cfg.fallback, not_in_common=outside)
-    summary = scoring.summarise(scores)
-    choices = scoring.choose_variants(summary, train_cfg.models)
-    chosen = scoring.chosen_rows(summary, choices)
-    io.write_csv(scores, out_scores, index=False)
-    result = {
-        "fallback": cfg.fallback,
-        "choices": choices,
-        "summary": _records(summary),
-        "chosen": _records(chosen),
-    }
-    io.write_json(result, metrics_path)
-    tracker = _tracker(params)
-    if tracker.enabled:
-        _log_scores(train_cfg.models, scores, chosen, choices, train_metrics_root)
-    return result
-
-
-def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:
-    return [
-        {k: (None if isinstance(v, float) and v != v else v) for k, v in rec.items()}
-        for rec in frame.to_dict(orient="records")
-    ]
-
-
-def _log_scores(
-    models: Sequence[str],
-    scores: pd.DataFrame,
-    chosen: pd.DataFrame,
-    choices: Mapping[str, Mapping[str, str]],
-    train_metrics_root: Path,
-) -> None:
-    """Equal-points test scores (fallback view) of each model's chosen variant: per seed on the
-    seed's training run (mean over placements) and on the model's parent run (with the sd over
-    placements): ``gap_<len>/mae``, ``gap_<len>/r2``, ``gap_<len>/coverage``."""
-    test = scores[(scores["split"] == "test") & (scores["view"] == "fallback")]
-    for m in models:
-        path = train_metrics_root / f"{m}.json"
-        if not path.exists():
-            continue
-        trained = io.read_json(path)["seeds"]
-        per_label = choices.get(m, {})
-        for seed, info in trained.items():
-            run_id = info.get("run_id")
-            rows = test[test["seed"] == int(seed)]
-            values = {}
-            for label, variant in per_label.items():
-                sel = rows[(rows["filler"] == variant) & (rows["label"] == label)]
-                if not sel.empty:
-                    for k in ("mae", "r2", "coverage"):
-                        values[f"gap_{label}/{k}"] = float(sel[k].mean())
-            if run_id and values:
-                Run(run_id).log_metrics(values)
-        parents = {s.get("parent_run_id") for s in trained.values()} - {None}
-        part = chosen[(chosen["filler"] == f"{m}:chosen") & (chosen["view"] == "fallback")]
-        summary = {
-            f"gap_{r.label}/{k}": float(getattr(r, k))
-            for r in part.itertuples(index=False)
-            for k in ("mae", "mae_sd", "r2", "coverage")
-        }
-        if len(parents) == 1 and summary:
-            Run(parents.pop()).log_metrics(summary)
-
-
-def run_report(
-    params: Mapping[str, Any] | None,
-    metrics_root: Path,
-    results_root: Path,
-    models_root: Path,
-    gaps_path: Path,
-    out_md: Path,
-    out_dir: Path,
-    summary_path: Path,
-) -> str:
-    """``reports/nee.md`` with tables (Markdown, CSV, LaTeX) and figures (stage ``report_nee``)."""
-    from pernn.nee import report
-
-    params = params or load_params()
-    data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
-    train_cfg: nc.TrainNeeConfig = nc.load("train_nee", nc.TrainNeeConfig, params)
-    ev_cfg: nc.EvaluateNeeConfig = nc.load("evaluate_nee", nc.EvaluateNeeConfig, params)
-    cfg = from_dict(report.ReportNeeConfig, params.get("report_nee", {}), where="report_nee")
-    inp = report.load_inputs(train_cfg.models, metrics_root, gaps_path)
-    table = read_model_table(data_cfg)
-    test = table.loc[table["split"] == "test", "timestamp_start"]
-    context = {
-        "site": data_cfg.site,
-        "test_period": f"{test.min():%Y-%m-%d} to {test.max():%Y-%m-%d}" if len(test) else "–",
-        "data_version": data_version(data_cfg),
-        "git_commit": git_commit(),
-        "calibration_days": ev_cfg.calibration_days,  # the gap paragraph's "the week"
-    }
-    figs = report.figures(inp, cfg, results_root, models_root, gaps_path, out_dir)
-    text = report.write_report(inp, cfg, figs, out_md, out_dir, context)
-    io.write_json(report.summary_metrics(inp), summary_path)
-    return text

@@ -8,7 +8,7 @@ from pernn import io, schema
 from pernn.config import from_dict
 from pernn.errors import DataError
 from pernn.nee import gaps as gapfill
-from pernn.nee import stages
+from pernn.nee import scoring_stages, stages
 from pernn.nee.config import GapsConfig, NeeDataConfig
 from pernn.nee.data import read_model_table
 
@@ -189,12 +189,12 @@ def test_report_has_every_row_and_the_paper_beside_ours(trained):
     stages.run_reference(
         params, root / "gaps.parquet", results / "reference", metrics_root / "reference.json"
     )
-    scored = stages.run_score(
+    scored = scoring_stages.run_score(
         params, results, metrics_root / "train", root / "scores.csv", metrics_root / "gaps.json"
     )
     assert set(scored["choices"]["pernn"]) == {"1d", "1w"}
     out = root / "reports" / "nee.md"
-    text = stages.run_report(
+    text = scoring_stages.run_report(
         params,
         metrics_root,
         results,

@@ -3,7 +3,7 @@
 import mlflow
 import pytest
 
-from pernn.nee import stages
+from pernn.nee import scoring_stages, stages
 from tests.unit.nee.conftest import make_small_params
 
 
@@ -77,7 +77,9 @@ def test_evaluation_logs_metrics_and_prediction_files_to_each_seed_run(
     )
     (tmp_path / "train").mkdir()
     (tmp_path / "train" / "penn.json").write_text(train_json.read_text())
-    stages.run_score(params, results, tmp_path / "train", tmp_path / "s.csv", tmp_path / "g.json")
+    scoring_stages.run_score(
+        params, results, tmp_path / "train", tmp_path / "s.csv", tmp_path / "g.json"
+    )
     client = mlflow.MlflowClient(tracking_uri=mlflow_store)
     run_id = summary["seeds"]["0"]["run_id"]
     run = client.get_run(run_id)
