@@ -459,6 +459,7 @@ stages:
         --config params/resolved/steering/${item}.yaml
       deps:
         - pipelines/dagger_steering.py
+        - src/pernn/steering/dagger_stage.py
         - src/pernn/steering/dagger.py
         - src/pernn/steering/stages.py
         - src/pernn/steering/train.py
@@ -478,8 +479,19 @@ stages:
         - data/processed/steering/val.parquet
         - metrics/steering/data/split.json
         - params/resolved/steering/${item}.yaml
-      params:
-        - dagger_steering
+      params:                     # every key but `models` (the matrix: adding a model adds a stage)
+        - dagger_steering.rounds
+        - dagger_steering.beta
+        - dagger_steering.episodes
+        - dagger_steering.max_distance_m
+        - dagger_steering.max_ticks_per_round
+        - dagger_steering.stride
+        - dagger_steering.demonstrations
+        - dagger_steering.final_drive
+        - dagger_steering.takeover
+        - dagger_steering.validation
+        - dagger_steering.select
+        - dagger_steering.seed
         - train_steering.use_tuned
         - evaluate_steering
         - steering_metrics
@@ -722,19 +734,100 @@ stages:
       - metrics/nee/reference.json:
           cache: false
 
+  train_nee_record:               # gap-fillers on the whole record outside each fold's gaps
+    foreach: ${nee_record.models}
+    do:
+      cmd: >-
+        ${python} pipelines/train_nee_record.py --model ${item}
+        --gaps data/processed/nee/gaps.parquet --out models/nee_record/${item}
+        --metrics metrics/nee/record/train/${item}.json --tuned params/tuned_nee/${item}.yaml
+        --config params/resolved/nee/${item}.yaml
+      deps:
+        - pipelines/train_nee_record.py
+        - src/pernn/nee/record.py
+        - src/pernn/nee/config.py   # the modules training runs (see tune_nee)
+        - src/pernn/nee/data.py
+        - src/pernn/nee/train.py
+        - src/pernn/nee/stages.py
+        - src/pernn/nn
+        - src/pernn/train
+        - src/pernn/overrides.py
+        - src/pernn/baselines/trees.py
+        - data/processed/flux/${nee_data.site}/train.parquet
+        - data/processed/flux/${nee_data.site}/val.parquet
+        - data/processed/flux/${nee_data.site}/test.parquet
+        - data/processed/nee/gaps.parquet
+        - params/tuned_nee/${item}.yaml
+        - params/resolved/nee/${item}.yaml
+      params:                     # not nee_record.models: adding a model adds its stages
+        - train_nee.use_tuned
+        - nee_record.folds
+        - nee_record.seeds
+        - nee_record.holdout_fraction
+        - nee_record.holdout_seed
+        - nee_record.label_margin_days
+      outs:
+        - models/nee_record/${item}
+      metrics:
+        - metrics/nee/record/train/${item}.json:
+            cache: false
+
+  evaluate_nee_record:            # each gap filled by its fold's whole-record model
+    foreach: ${nee_record.models}
+    do:
+      cmd: >-
+        ${python} pipelines/evaluate_nee_record.py --model ${item}
+        --models models/nee_record/${item} --train-metrics metrics/nee/record/train/${item}.json
+        --gaps data/processed/nee/gaps.parquet --out results/nee_record/${item}
+        --metrics metrics/nee/record/eval/${item}.json
+      deps:
+        - pipelines/evaluate_nee_record.py
+        - src/pernn/nee/record.py
+        - src/pernn/nee/config.py
+        - src/pernn/nee/data.py
+        - src/pernn/nee/evaluate.py
+        - src/pernn/nee/gaps.py
+        - src/pernn/nee/predictors.py
+        - src/pernn/nee/stages.py
+        - src/pernn/nn
+        - src/pernn/baselines/trees.py
+        - models/nee_record/${item}
+        - metrics/nee/record/train/${item}.json
+        - data/processed/flux/${nee_data.site}/model_table.parquet
+        - data/processed/nee/gaps.parquet
+      params:
+        - evaluate_nee
+        - nee_record.folds
+        - nee_record.seeds
+      outs:
+        - results/nee_record/${item}
+      metrics:
+        - metrics/nee/record/eval/${item}.json:
+            cache: false
+
   score_nee:                      # every filler on the same points; variants chosen on val gaps
     cmd: >-
       ${python} pipelines/score_nee.py --results results/nee --train-metrics metrics/nee/train
       --scores results/nee_scores/scores.csv --metrics metrics/nee/gaps.json
+      --record-results results/nee_record
     deps:
       - pipelines/score_nee.py
+      - src/pernn/nee/scoring_stages.py
       - src/pernn/nee/scoring.py
+      - src/pernn/nee/stages.py     # the tracker and the data version
+      - src/pernn/nee/record.py     # the whole-record fillers' names
       - src/pernn/metrics.py
       - results/nee
+      - results/nee_record
       - metrics/nee/train
     params:
       - evaluate_nee.fallback
+      - evaluate_nee.hidden_in_gaps   # with the models' drivers: who cannot fill a real gap
+      - nee_data.features
+      - nee_data.feature_sets
+      - nee_models
       - train_nee.models
+      - nee_record.models
     outs:
       - results/nee_scores/scores.csv
     metrics:
@@ -748,7 +841,9 @@ stages:
       --figures reports/nee --summary reports/nee_summary.json
     deps:
       - pipelines/report_nee.py
+      - src/pernn/nee/scoring_stages.py
       - src/pernn/nee/report.py
+      - src/pernn/nee/record.py
       - src/pernn/nee/paper.py
       - src/pernn/nee/stages.py
       - src/pernn/report.py
@@ -757,6 +852,7 @@ stages:
       - metrics/nee/train
       - metrics/nee/reference.json
       - metrics/nee/gaps.json
+      - metrics/nee/record/train
       - results/nee
       - models/nee
       - data/processed/nee/gaps.parquet

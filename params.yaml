@@ -437,6 +437,17 @@ evaluate_nee:
   calibration_days: 7             # windows before + after a gap: reco_cal, lloyd_taylor(_cal)
   mds: {}                         # MDS tolerance overrides, e.g. {ta_tol: 2.5, vpd_tol: 5.0}
 
+nee_record:                       # gap-fillers trained on the whole record outside the gaps (docs/nee.md)
+  # each gap is filled by the model of its fold: `folds` time blocks of the gaps (val and test),
+  # fold j trained on every row of all three splits except those of its gaps; tuned configuration
+  # of the temporal model; the temporal split stays for Table 3
+  models: [pernn_met, xgb_drivers_met]   # the main physics-encoded filler and the best tree
+  folds: 3                        # the paper profile: 5
+  seeds: [0, 1]                   # per fold (cost: folds x seeds trainings per model)
+  holdout_fraction: 0.2           # of the training nights (whole nights), for early stopping
+  holdout_seed: 0
+  label_margin_days: 6            # partitioning labels (rb, E0) hidden this close to a fold gap
+
 report_nee:
   gap_model: pernn_met            # the physics-encoded gap-filler the findings judge
   trace_models: [pernn_met, pinn_met, fcnn_met, rf_drivers_met]   # in the gap-fill trace figures
@@ -692,15 +703,26 @@ tune_steering:                    # what the tune_steering@<model> stages search
       patience: {type: int, low: 4, high: 20, targets: [phase.fit.early_stopping.patience]}
 
 dagger_steering:                  # DAgger (docs/steering.md): on-policy data with the expert's labels
-  models: [fcnn_small, fcnn_medium, fcnn_large, pinn, penn, pernn]
-  rounds: 3                       # round 0: the expert alone in the live harness (the harness
-  beta: [1.0, 0.0, 0.0]           # demonstrations); then the previous round's policy (beta 0)
+  models: [fcnn_small, fcnn_medium, pinn, penn, pernn]   # the paper profile adds fcnn_large:
+                                  # 25 tracks, ~20 min per seed here (50 episodes and a 768k-
+                                  # parameter retraining per round), past the quick budget
+  rounds: 4                       # round 0: the expert alone in the live harness (the harness
+  beta: [1.0, 0.0, 0.0, 0.0]      # demonstrations); then the previous round's policy (beta 0)
   episodes: {empty: 1, traffic: 1}  # per training track and round (traffic: seed + 1000 round + k)
   max_distance_m: 3000            # per episode, on the model's training tracks only
   max_ticks_per_round: 60000      # the round's tick budget, split evenly over its episodes
-  stride: 2                       # every 2nd visited tick (25 Hz) goes into the aggregate
+  stride: 4                       # every 4th visited tick (12.5 Hz) goes into the aggregate
   demonstrations: true            # the racing-pace demonstrations stay in every round's data
-  final_drive: true               # drive the last policy once more: its on-policy figures
+  final_drive: true               # drive the returned policy once more: its on-policy figures
+  takeover:                       # SafeDAgger-style: the expert steers near the edge, the round
+    enter_trackpos: 0.95          # goes on (berniw's own line reaches |trackPos| 0.95, its 99th
+    exit_trackpos: 0.7            # percentile in the harness); null: episodes end at the first
+    enter_angle_rad: 0.5          # |trackPos| > 1
+    exit_angle_rad: 0.2
+  validation: harness             # model selection on the expert alone through the harness on
+                                  # the validation tracks (demonstrations: the racing-pace rows)
+  select: val_distance            # return the round whose policy drove farthest on the
+                                  # validation tracks (last: the last round's)
   seed: 0
 
 steering_metrics:                 # definitions shared by split, evaluation and report
