@@ -190,6 +190,11 @@ physics:
     t_ref_k: 288.15               # 15 degC, as REddyProc
     t0_k: 227.13                  # -46.02 degC (Lloyd & Taylor 1994)
     authors_compat: false         # true: the authors' code (Tref 10 degC, T0 = +46.02 degC: a sign error)
+  lasslop:                        # day and night NEE = Reco - GPP: light response with VPD limitation
+    kind: lasslop                 # (Lasslop et al. 2010, the daytime partitioning's model), T in kelvin
+    vpd0_hpa: 10.0                # VPD limitation above this (REddyProc)
+    t_ref_k: 288.15
+    t0_k: 227.13
 
 nee_data:
   site: US-Tw3

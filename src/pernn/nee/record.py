@@ -48,12 +48,13 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from pernn import io, schema
-from pernn.config import flatten, get_section, load_params, to_dict
+from pernn.config import get_section, load_params, to_dict
 from pernn.errors import ConfigError, DataError
 from pernn.nee import config as nc
 from pernn.nee import evaluate as ev
 from pernn.nee import gaps as gapfill
 from pernn.nee.data import SPLITS, NeeSplit, read_model_table, read_split, to_split
+from pernn.nee.stages import seed_params
 from pernn.nee.train import group_config, model_tags, train_seed
 from pernn.tracking import Run
 from pernn.train import runs
@@ -266,17 +267,14 @@ def run_train_record(
             ctx = dataclasses.replace(base_ctx, extra_tags=tags)
             splits = {"train": fd.train, "val": fd.val}
 
-            def params_for_seed(seed: int, fd: FoldData = fd) -> dict[str, Any]:
-                return flatten(
-                    {
-                        "model": to_dict(entry),
-                        "nee_data": {**to_dict(data_cfg), "features": list(features)},
-                        "train": train_cfg.loggable(),
-                        "nee_record": {**recorded(cfg), "fold": fd.fold},
-                        "physics": physics,
-                        "seed": seed,
-                    }
-                )
+            params_for_seed = seed_params(
+                entry,
+                data_cfg,
+                features,
+                train_cfg,
+                physics,
+                nee_record={**recorded(cfg), "fold": fd.fold},
+            )
 
             def train(
                 seed: int, out: Path, run: Run, splits: Mapping[str, NeeSplit] = splits

@@ -20,7 +20,7 @@ from pernn.errors import DataError
 from pernn.nee import config as nc
 from pernn.nee import scoring
 from pernn.nee.data import read_model_table
-from pernn.nee.record import SUFFIX, RecordConfig, filler
+from pernn.nee.record import SUFFIX, filler, load_config
 from pernn.nee.stages import data_version, tracker_for
 from pernn.tracking import Run, git_commit
 
@@ -61,8 +61,7 @@ def record_models(params: Mapping[str, Any]) -> tuple[str, ...]:
     """``nee_record.models`` (none without the section)."""
     if "nee_record" not in params:
         return ()
-    cfg: RecordConfig = nc.load("nee_record", RecordConfig, params)
-    return cfg.models
+    return load_config(params).models  # checked against nee_models as the record stages do
 
 
 def run_score(

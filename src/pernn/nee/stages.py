@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -101,6 +101,27 @@ def tuned_configuration(
     return entry, train_cfg, info
 
 
+def seed_params(
+    entry: nc.ModelEntry,
+    data_cfg: nc.NeeDataConfig,
+    features: Sequence[str],
+    train_cfg: Any,
+    physics: Mapping[str, Any],
+    **extra: Any,
+) -> Callable[[int], dict[str, Any]]:
+    """The flat MLflow params of one seed's run: the model entry, data, training settings,
+    the model's phase schedule, physics and the seed (``extra``: e.g. a whole-record fold)."""
+    base = {
+        "model": to_dict(entry),
+        "nee_data": {**to_dict(data_cfg), "features": list(features)},
+        "train": train_cfg.loggable(),
+        "schedule": to_dict(train_cfg.schedules.get(getattr(entry, "schedule", ""), ())),
+        "physics": physics,
+        **extra,
+    }
+    return lambda seed: flatten({**base, "seed": seed})
+
+
 def run_train(
     params: Mapping[str, Any] | None,
     model: str,
@@ -127,17 +148,7 @@ def run_train(
     ctx = run_context(data_cfg, config_info, f"train_nee@{model}")
     tracker = tracker_for(params)
 
-    def params_for_seed(seed: int) -> dict[str, Any]:
-        return flatten(
-            {
-                "model": to_dict(entry),
-                "nee_data": {**to_dict(data_cfg), "features": list(features)},
-                "train": train_cfg.loggable(),
-                "schedule": to_dict(train_cfg.schedules.get(getattr(entry, "schedule", ""), ())),
-                "physics": physics,
-                "seed": seed,
-            }
-        )
+    params_for_seed = seed_params(entry, data_cfg, features, train_cfg, physics)
 
     def train(seed: int, out: Path, run: Run) -> dict[str, Any]:
         return train_seed(model, entry, splits, train_cfg, physics, seed, out, run, tracker)

@@ -22,7 +22,11 @@ def save_model(
     physics_params: Mapping[str, Mapping[str, Any]] | None = None,
     meta: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write weights, the model config and the problem spec atomically to ``path``."""
+    """Write weights, the model config and the problem spec atomically to ``path``.
+
+    Saved through a file object: torch names the zip archive's root folder after a file it
+    is given by name (here the random temporary name), so the same model gave different bytes
+    on every save; through a file object the root is always ``archive``."""
     payload = {
         "format": "pernn-model-v1",
         "state_dict": model.state_dict(),
@@ -32,8 +36,8 @@ def save_model(
         "meta": to_dict(dict(meta or {})),
     }
     path = Path(path)
-    with atomic_path(path, suffix=".pt") as tmp:
-        torch.save(payload, tmp)
+    with atomic_path(path, suffix=".pt") as tmp, tmp.open("wb") as fh:
+        torch.save(payload, fh)
     return path
 
 

@@ -134,8 +134,62 @@ class PurePursuit(PhysicsBlock):
         return cmd
 
 
+class LasslopNEE(PhysicsBlock):
+    """Day and night NEE from the light response of Lasslop et al. (2010) plus Lloyd-Taylor
+    respiration, the model REddyProc's daytime partitioning fits per window::
+
+        NEE  = Reco - GPP
+        GPP  = alpha * beta * Rg / (alpha * Rg + beta)
+        beta = beta0 * exp(-k * max(VPD - VPD0, 0))
+        Reco = rb * exp(E0 * (1/(Tref - T0) - 1/(T - T0)))
+
+    The learning block predicts the human-readable parameters (``alpha`` in µmol m-2 s-1 per
+    W m-2, ``beta0`` in µmol m-2 s-1, ``k`` per hPa, ``rb`` in µmol m-2 s-1 at Tref, ``e0`` in
+    K); the block reads global radiation ``rg`` (W m-2; negative night-time sensor offsets count
+    as 0), ``vpd`` (hPa) and the air temperature in kelvin ``ta_k``, and returns NEE in
+    µmol m-2 s-1 (as ``nee_physics``; with a residual block the model's NEE is that plus the
+    residual). A missing VPD (NaN) means no VPD limitation, as REddyProc's refit without the
+    VPD effect. Defaults as REddyProc: VPD0 = 10 hPa, Tref = 15 °C, T0 = -46.02 °C.
+    """
+
+    inputs = ("alpha", "beta0", "k", "rb", "e0", "rg", "vpd", "ta_k")
+    output = "nee_physics"
+    vpd0: Tensor
+    t_ref: Tensor
+    t0: Tensor
+
+    def __init__(
+        self,
+        vpd0_hpa: float = 10.0,
+        t_ref_k: float = LLOYD_TAYLOR_TREF_K,
+        t0_k: float = LLOYD_TAYLOR_T0_K,
+    ) -> None:
+        super().__init__()
+        self.register_buffer("vpd0", torch.tensor(float(vpd0_hpa), dtype=torch.float64))
+        self.register_buffer("t_ref", torch.tensor(float(t_ref_k), dtype=torch.float64))
+        self.register_buffer("t0", torch.tensor(float(t0_k), dtype=torch.float64))
+
+    def gpp(self, alpha: Tensor, beta0: Tensor, k: Tensor, rg: Tensor, vpd: Tensor) -> Tensor:
+        """Gross primary production (µmol m-2 s-1, positive); 0 where ``rg <= 0``."""
+        excess = torch.nan_to_num(torch.clamp(vpd - self.vpd0, min=0.0), nan=0.0)
+        beta = beta0 * torch.exp(-k * excess)
+        rg = torch.clamp(rg, min=0.0)
+        light = alpha * rg
+        # alpha * Rg + beta > 0 for positive parameters; the floor only keeps 0/0 out at night
+        return light * beta / torch.clamp(light + beta, min=torch.finfo(beta.dtype).tiny)
+
+    def reco(self, rb: Tensor, e0: Tensor, t_k: Tensor) -> Tensor:
+        """Ecosystem respiration (µmol m-2 s-1) at temperature ``t_k`` (kelvin)."""
+        return rb * torch.exp(e0 * (1.0 / (self.t_ref - self.t0) - 1.0 / (t_k - self.t0)))
+
+    def forward(self, env: Mapping[str, Tensor]) -> Tensor:
+        alpha, beta0, k, rb, e0, rg, vpd, t_k = self.gather(env)
+        return self.reco(rb, e0, t_k) - self.gpp(alpha, beta0, k, rg, vpd)
+
+
 PHYSICS: dict[str, Callable[..., PhysicsBlock]] = {
     "lloyd_taylor": LloydTaylorTendency,
+    "lasslop": LasslopNEE,
     "pure_pursuit": PurePursuit,
 }
 

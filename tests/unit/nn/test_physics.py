@@ -77,3 +77,121 @@ def test_physics_blocks_are_parameter_free_and_registered():
         assert len(list(block.buffers())) >= 2
     with pytest.raises(KeyError, match="unknown physics block 'ohm'"):
         build_physics("ohm", {})
+
+
+# --- the light response (Lasslop et al. 2010), as the daytime partitioning fits it ---------
+
+
+def _lasslop_env(n=400, seed=1):
+    g = torch.Generator().manual_seed(seed)
+
+    def u(lo, hi):
+        return lo + (hi - lo) * torch.rand(n, 1, generator=g, dtype=torch.float64)
+
+    return {
+        "alpha": u(0.005, 0.1),
+        "beta0": u(2.0, 60.0),
+        "k": u(0.0, 0.1),
+        "rb": u(0.5, 8.0),
+        "e0": u(50.0, 300.0),
+        "rg": u(-5.0, 1100.0),  # a few negative (a night-time sensor offset)
+        "vpd": u(0.0, 40.0),  # below and above VPD0 = 10 hPa
+        "ta_k": u(263.15, 308.15),
+    }
+
+
+def test_lasslop_equals_the_daytime_partitionings_model():
+    """Against pernn.flux.daytime.nee_lrc, the numpy model whose windowed fits match
+    REddyProc's sGLFluxPartition (tests/unit/flux): the same float64 formula evaluated in
+    another order, so agreement to a few ulps."""
+    import numpy as np
+
+    from pernn.flux.daytime import nee_lrc
+
+    block = build_physics("lasslop", {}).double()
+    env = _lasslop_env()
+    got = block(env).numpy().ravel()
+    rg = np.clip(env["rg"].numpy().ravel(), 0.0, None)
+    want = np.array(
+        [
+            nee_lrc(
+                [float(env[p][i]) for p in ("k", "beta0", "alpha", "rb", "e0")],
+                rg[i],
+                float(env["vpd"][i]),
+                float(env["ta_k"][i]),
+            )
+            for i in range(len(rg))
+        ]
+    )
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
+    assert (env["vpd"] > 10).any() and (env["vpd"] <= 10).any() and (env["rg"] <= 0).any()
+
+
+def test_lasslop_at_night_is_respiration_and_no_vpd_means_no_limitation():
+    block = build_physics("lasslop", {}).double()
+    env = _lasslop_env(n=20)
+    env["rg"] = torch.zeros_like(env["rg"]) - 2.0
+    env["beta0"] = torch.zeros_like(env["beta0"])  # 0 / 0 must not appear
+    reco = block.reco(env["rb"], env["e0"], env["ta_k"])
+    torch.testing.assert_close(block(env), reco, rtol=0, atol=0)
+    t_ref = torch.full((1, 1), LLOYD_TAYLOR_TREF_K, dtype=torch.float64)
+    assert float(block.reco(torch.tensor([[3.0]]), torch.tensor([[200.0]]), t_ref)) == 3.0
+    day = _lasslop_env(n=20, seed=2)
+    missing = {**day, "vpd": torch.full_like(day["vpd"], float("nan"))}
+    dry_free = {**day, "vpd": torch.zeros_like(day["vpd"])}  # below VPD0: beta = beta0
+    torch.testing.assert_close(block(missing), block(dry_free), rtol=0, atol=0)
+
+
+def test_lasslop_gradients_have_the_physical_signs():
+    """More light use (alpha) or capacity (beta0) lowers NEE in daylight; a stronger VPD
+    limitation (k) raises it only above VPD0; more respiration (rb) raises it."""
+    block = build_physics("lasslop", {}).double()
+    env = _lasslop_env()
+    leaves = {p: env[p].clone().requires_grad_(True) for p in ("alpha", "beta0", "k", "rb")}
+    nee = block({**env, **leaves})
+    grads = dict(zip(leaves, torch.autograd.grad(nee.sum(), list(leaves.values())), strict=True))
+    light = env["rg"] > 0
+    assert torch.isfinite(torch.stack(list(grads.values()))).all()
+    assert (grads["alpha"][light] < 0).all() and (grads["beta0"][light] < 0).all()
+    assert (grads["alpha"][~light] == 0).all()
+    above = light & (env["vpd"] > 10)
+    assert (grads["k"][above] > 0).all() and (grads["k"][env["vpd"] <= 10] == 0).all()
+    assert (grads["rb"] > 0).all()
+
+
+def test_lasslop_is_a_parameter_free_block_a_pernn_predicts_through():
+    from pernn.nn.blocks import MLPConfig
+    from pernn.nn.registry import (
+        HeadConfig,
+        NeuralModelConfig,
+        ProblemSpec,
+        ResidualConfig,
+        Stats,
+        build_model,
+    )
+
+    block = build_physics("lasslop", {"vpd0_hpa": 10.0})
+    assert list(block.parameters()) == []
+    assert {k: float(v) for k, v in block.state_dict().items()} == pytest.approx(
+        {"vpd0": 10.0, "t_ref": LLOYD_TAYLOR_TREF_K, "t0": LLOYD_TAYLOR_T0_K}
+    )
+    names = ("alpha", "beta0", "k", "rb", "e0")
+    problem = ProblemSpec(
+        inputs={"x": Stats((0.0,) * 3, (1.0,) * 3)},
+        variables={n: Stats((1.0,), (0.5,)) for n in (*names, "nee")},
+        output="nee",
+        context=("rg", "vpd", "ta_k"),
+    )
+    cfg = NeuralModelConfig(
+        encoder=MLPConfig(hidden=(8,)),
+        heads={"light": HeadConfig(names, transform="softplus")},
+        physics="lasslop",
+        residual=ResidualConfig(MLPConfig(hidden=(4,))),
+    )
+    net = build_model(cfg, problem, {"lasslop": {}})
+    env = _lasslop_env(n=16)
+    batch = {"x": torch.randn(16, 3), **{k: env[k].float() for k in ("rg", "vpd", "ta_k")}}
+    out = net(batch)
+    torch.testing.assert_close(out["nee"], out["nee_physics"] + out["residual"])
+    out["nee"].sum().backward()
+    assert all(p.grad is not None for p in net.heads.parameters())
