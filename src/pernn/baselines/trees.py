@@ -84,7 +84,18 @@ class TreeRegressor:
     def predict(self, x: NDArray[np.float32], nee_t: NDArray[np.float32]) -> NDArray[np.float64]:
         if self.model is None:
             raise RuntimeError("predict before fit")
-        return np.asarray(self.model.predict(self._design(x, nee_t)), dtype=np.float64)
+        X = self._design(x, nee_t)
+        if self.kind == "random_forest" and self.model.n_jobs not in (None, 1):
+            # sklearn's threads add the trees' predictions into one array in whatever order
+            # they finish: the mean then differs in the last bits from run to run (a tuned
+            # best_value changed in its 16th digit). One thread sums in tree order.
+            n_jobs = self.model.n_jobs
+            self.model.set_params(n_jobs=1)
+            try:
+                return np.asarray(self.model.predict(X), dtype=np.float64)
+            finally:
+                self.model.set_params(n_jobs=n_jobs)
+        return np.asarray(self.model.predict(X), dtype=np.float64)
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
