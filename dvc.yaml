@@ -834,6 +834,42 @@ stages:
       - metrics/nee/gaps.json:    # every filler x split x view x length (~0.5 MB): in the DVC
           cache: true             # cache, not git; `dvc metrics show` still reads it
 
+  fullday_nee:                    # every half hour of the test gaps: MDS, the daytime physics, networks
+    cmd: >-
+      ${python} pipelines/fullday_nee.py --clean data/interim/flux/${nee_data.site}/clean.parquet
+      --gaps data/processed/nee/gaps.parquet --models models/nee_fullday
+      --scores results/nee_fullday/scores.csv --metrics metrics/nee/fullday.json
+      --report reports/fullday.md
+    deps:
+      - pipelines/fullday_nee.py
+      - src/pernn/nee/fullday.py
+      - src/pernn/nee/fullday_model.py
+      - src/pernn/nee/stages.py
+      - src/pernn/flux/daytime.py
+      - src/pernn/flux/solar.py
+      - src/pernn/flux/lloyd_taylor.py
+      - src/pernn/flux/features.py
+      - src/pernn/flux/split.py
+      - src/pernn/baselines/mds.py
+      - src/pernn/nn
+      - src/pernn/train
+      - data/interim/flux/${nee_data.site}/clean.parquet
+      - data/processed/nee/gaps.parquet
+    params:
+      - nee_data.site
+      - nee_fullday
+      - partition_day_flux
+      - physics.lasslop
+      - flux_sites.${nee_data.site}.split
+    outs:
+      - models/nee_fullday
+      - results/nee_fullday/scores.csv
+      - reports/fullday.md:
+          cache: false
+    metrics:
+      - metrics/nee/fullday.json:
+          cache: false
+
   report_nee:
     cmd: >-
       ${python} pipelines/report_nee.py --metrics metrics/nee --results results/nee

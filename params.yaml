@@ -453,6 +453,66 @@ nee_record:                       # gap-fillers trained on the whole record outs
   holdout_seed: 0
   label_margin_days: 6            # partitioning labels (rb, E0) hidden this close to a fold gap
 
+nee_fullday:                      # every half hour of the test gaps, day and night (docs/nee.md, Full day)
+  splits: [test]                  # gaps_nee's test placements; val only without networks (they stop on it)
+  fillers: [mds, lasslop]         # lasslop: the daytime partitioning refitted with the gaps hidden
+  mds: {}                         # MDS tolerance overrides (as evaluate_nee)
+  label_max_days: 4.0             # Phase I labels: the nearest good partitioning window within this
+  nets:                           # learning block -> light-response parameters -> lasslop block
+    pernn_day:
+      schedule: physics_encoded
+      description: parameters alpha, beta0, k, rb, E0 -> Lasslop NEE + residual
+      net:
+        encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
+        heads:
+          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: softplus}
+        physics: lasslop
+        physics_mode: forward
+        residual: {block: {hidden: [32], layer: skip}, source: latent}
+    penn_day:
+      schedule: physics_encoded
+      description: pernn_day without the residual block
+      net:
+        encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
+        heads:
+          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: softplus}
+        physics: lasslop
+        physics_mode: forward
+        residual: null
+    fcnn_day:
+      schedule: fcnn
+      description: the same trunk with a direct NEE head, no physics
+      net:
+        encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
+        heads: {}
+        physics: null
+        direct: {outputs: [nee], block: {hidden: [32], layer: skip}}
+  train:                          # the core TrainSettings (null: MDS and lasslop only)
+    models: [pernn_day, penn_day, fcnn_day]
+    seeds: [0, 1]
+    batch_size: 512
+    lr: 0.001
+    scheduler: {factor: 0.5, patience: 5, min_lr: 1.0e-5}
+    zero_init_residual: true      # the residual starts at 0: PERNN = PENN at the start of Phase II
+    schedules:
+      physics_encoded:
+        - name: warm_start        # Phase I: the parameters of the nearest partitioning window
+          epochs: 30
+          trainable: [encoder, heads]
+          losses: {alpha: 1.0, beta0: 1.0, k: 1.0, rb: 1.0, e0: 1.0}
+          early_stopping: {monitor: val/loss, patience: 5}
+        - name: end_to_end        # Phase II: measured NEE, the parameters kept near their labels
+          epochs: 100
+          trainable: [all]
+          losses: {nee: 1.0, alpha: 0.1, beta0: 0.1, k: 0.1, rb: 0.1, e0: 0.1}
+          early_stopping: {monitor: val/nee_mae, patience: 10}
+      fcnn:
+        - name: fit
+          epochs: 130
+          trainable: [all]
+          losses: {nee: 1.0}
+          early_stopping: {monitor: val/nee_mae, patience: 10}
+
 report_nee:
   gap_model: pernn_met            # the physics-encoded gap-filler the findings judge
   trace_models: [pernn_met, pinn_met, fcnn_met, rf_drivers_met]   # in the gap-fill trace figures

@@ -1054,26 +1054,46 @@ def _empty_windows() -> pd.DataFrame:
 # the stage: drivers and NEE uncertainty by MDS, then the partitioning, per calendar year
 
 
-def prepare_inputs(df: pd.DataFrame) -> pd.DataFrame:
-    """The inputs REddyProc's ``sGLFluxPartition`` gets, per calendar year alone (as the
-    references ran): Rg, Tair and VPD gap-filled by MDS (``FillAll = FALSE``: observations kept,
-    each variable filled from its own donors) and the NEE uncertainty :data:`NEE_SD` from the
-    MDS with ``FillAll = TRUE`` on the measured NEE (:func:`pernn.baselines.mds.mds_fill_all`).
-    NEE itself stays measured: only measured NEE is fitted."""
-    from pernn.baselines.mds import mds_fill_all, mds_fill_missing
+def _per_year(df: pd.DataFrame) -> list[np.ndarray]:
+    """Row positions of each calendar year, in order (the references ran every year alone)."""
+    years = df[schema.TIMESTAMP_START].dt.year.to_numpy()
+    return [np.flatnonzero(years == year) for year in np.unique(years)]
+
+
+def fill_drivers(df: pd.DataFrame) -> pd.DataFrame:
+    """Rg, Tair and VPD gap-filled by MDS per calendar year alone, as REddyProc's
+    ``sGLFluxPartition`` gets them (``FillAll = FALSE``: observations kept, each variable filled
+    from its own donors). The other columns, NEE among them, are returned unchanged."""
+    from pernn.baselines.mds import mds_fill_missing
 
     out = df.copy()
-    sd = np.full(len(df), np.nan)
-    years = df[schema.TIMESTAMP_START].dt.year.to_numpy()
-    for year in np.unique(years):
-        rows = np.flatnonzero(years == year)
+    for rows in _per_year(df):
         part = df.iloc[rows].reset_index(drop=True)
         for col in (schema.SW_IN, schema.TA, schema.VPD):
             tmp = part.copy()
             tmp[schema.NEE] = part[col]
             out.iloc[rows, out.columns.get_loc(col)] = mds_fill_missing(tmp)[0]
-        sd[rows] = mds_fill_all(part).nee_fsd
-    out[NEE_SD] = sd
+    return out
+
+
+def nee_uncertainty(df: pd.DataFrame) -> np.ndarray:
+    """The NEE uncertainty (:data:`NEE_SD`) per calendar year from the MDS with ``FillAll = TRUE``
+    on the measured NEE of ``df`` (:func:`pernn.baselines.mds.mds_fill_all`): hide NEE in ``df``
+    first and the hidden points neither get nor give an uncertainty from their own values."""
+    from pernn.baselines.mds import mds_fill_all
+
+    sd = np.full(len(df), np.nan)
+    for rows in _per_year(df):
+        sd[rows] = mds_fill_all(df.iloc[rows].reset_index(drop=True)).nee_fsd
+    return sd
+
+
+def prepare_inputs(df: pd.DataFrame) -> pd.DataFrame:
+    """The inputs REddyProc's ``sGLFluxPartition`` gets: the drivers filled per year
+    (:func:`fill_drivers`) and the NEE uncertainty :data:`NEE_SD` (:func:`nee_uncertainty`).
+    NEE itself stays measured: only measured NEE is fitted."""
+    out = fill_drivers(df)
+    out[NEE_SD] = nee_uncertainty(df)
     return out
 
 

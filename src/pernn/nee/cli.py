@@ -146,3 +146,24 @@ def report() -> None:
         Path("reports/nee_summary.json"),
     )
     typer.echo("wrote reports/nee.md")
+
+
+@app.command()
+@stage
+def fullday() -> None:
+    """Fill every half hour of the test gaps (MDS, the daytime physics, full-day networks)."""
+    from pernn.config import get_section, load_params
+    from pernn.nee.fullday import run_fullday
+
+    params = load_params()
+    site = get_section(params, "nee_data")["site"]
+    result = run_fullday(
+        params,
+        Path("data/interim/flux") / site / "clean.parquet",
+        Path("data/processed/nee/gaps.parquet"),
+        Path("results/nee_fullday/scores.csv"),
+        Path("metrics/nee/fullday.json"),
+        Path("reports/fullday.md"),
+        Path("models/nee_fullday"),
+    )
+    typer.echo(f"{result['site']}: wrote reports/fullday.md")

@@ -1,0 +1,282 @@
+"""Full-day networks for NEE: the learning block predicts the light-response parameters, the
+``lasslop`` physics block turns them into NEE (PERNN: plus a residual), or a plain network
+predicts NEE (FCNN); trained with the core framework (:mod:`pernn.nn.registry`,
+:mod:`pernn.train.loop`).
+
+Data, per half hour of the site's temporal split (train before ``val_start``, validation until
+``test_start``; the test years are never seen):
+
+- inputs: the drivers every half hour has once they are gap-filled as REddyProc does (MDS on
+  Rg, Tair, VPD per year: the drivers MDS itself uses), potential radiation and the time
+  encodings (hour and day of year, sine and cosine);
+- physics context: ``rg`` (filled Rg, W m-2), ``vpd`` (filled VPD, hPa), ``ta_k`` (filled Tair
+  in kelvin);
+- targets: the measured NEE (after the cleaning's QC and u* filter) and, for Phase I, the daytime
+  partitioning's windowed parameters (``alpha``, ``beta0``, ``k``, ``rb``, ``e0``) of the window
+  whose centre is nearest (within ``label_max_days``; farther rows have no labels and do not
+  count in those terms). The partitioning runs per calendar year, so a training year's labels
+  depend on that year's data only.
+
+Configuration: ``nee_fullday.nets`` (one entry per network: ``net`` as the night models',
+``schedule``) and ``nee_fullday.train`` (the core :class:`~pernn.train.runs.TrainSettings`:
+which nets, seeds, phases), so PERNN, PENN and FCNN variants are configuration.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from numpy.typing import NDArray
+
+from pernn import schema
+from pernn.errors import ConfigError, DataError
+from pernn.flux import daytime
+from pernn.flux.config import SplitDatesConfig
+from pernn.flux.features import add_time_features
+from pernn.flux.readers import site_meta_from_attrs
+from pernn.flux.solar import potential_radiation_for_intervals
+from pernn.flux.split import assign_split
+from pernn.nn.pernn import PhysicsEncodedNet
+from pernn.nn.registry import NeuralModelConfig, ProblemSpec, Stats
+from pernn.train import runs
+from pernn.train.loop import predict
+from pernn.train.runs import TrainSettings
+
+log = logging.getLogger(__name__)
+
+OUTPUT = "nee"
+POTRAD = "potential_radiation_w_m2"
+INPUTS = (
+    schema.SW_IN,
+    schema.TA,
+    schema.VPD,
+    POTRAD,
+    schema.HOUR_SIN,
+    schema.HOUR_COS,
+    schema.DOY_SIN,
+    schema.DOY_COS,
+)
+CONTEXT = ("rg", "vpd", "ta_k")
+# label -> column of the daytime partitioning's window table
+LABELS = {
+    "alpha": "alpha",
+    "beta0": "beta0_umol_m2_s",
+    "k": "k_hpa",
+    "rb": "rb_umol_m2_s",
+    "e0": "e0_k",
+}
+
+
+@dataclass(frozen=True)
+class FullDayNet:
+    """One entry of ``nee_fullday.nets``."""
+
+    net: NeuralModelConfig
+    schedule: str
+    description: str = ""
+
+
+def window_labels(
+    table: pd.DataFrame, windows: pd.DataFrame, max_days: float
+) -> dict[str, NDArray[np.float64]]:
+    """Per row of ``table`` (the partitioned table, on its blocks' record grid), the parameters
+    of the nearest good window (status ok, the main VPD fit set) of the row's block."""
+    ts = table[schema.TIMESTAMP_START]
+    years = ts.dt.year.to_numpy()
+    step = pd.Timedelta(minutes=schema.STEP_MINUTES)
+    out = {name: np.full(len(table), np.nan) for name in LABELS}
+    good = windows[(windows["status"] == daytime.OK) & (windows["fit_set"] == daytime.FIT_VPD)]
+    max_rows = max_days * pd.Timedelta(days=1) / step
+    for year in np.unique(years):
+        rows = np.flatnonzero(years == year)
+        w = good[good["block"].astype(str) == str(year)]
+        if w.empty:
+            continue
+        first = ts.iloc[rows[0]]
+        midnight = first.normalize()
+        pos = ((ts.iloc[rows] - midnight) / step).to_numpy(dtype=np.float64)
+        centres = w["row_centre"].to_numpy(dtype=np.float64)
+        nearest = np.abs(pos[:, None] - centres[None, :]).argmin(axis=1)
+        near = np.abs(pos - centres[nearest]) <= max_rows
+        for name, col in LABELS.items():
+            v = w[col].to_numpy(dtype=np.float64)[nearest]
+            out[name][rows[near]] = v[near]
+    return out
+
+
+@dataclass
+class FullDayData:
+    """Model tensors of the whole table (every row) and the rows of each split."""
+
+    tensors: dict[str, torch.Tensor]
+    split: NDArray[np.object_]
+
+    def rows(self, name: str, targets: bool = True) -> dict[str, torch.Tensor]:
+        mask = self.split == name
+        if targets:
+            mask &= np.isfinite(self.tensors[OUTPUT].numpy().ravel())
+        idx = torch.as_tensor(np.flatnonzero(mask))
+        return {k: v[idx] for k, v in self.tensors.items()}
+
+
+def build_data(
+    clean: pd.DataFrame,
+    drivers: pd.DataFrame,
+    split_cfg: SplitDatesConfig,
+    labels: Mapping[str, NDArray[np.float64]],
+    use_solar_time: bool = True,
+) -> FullDayData:
+    """Tensors for every row of ``clean`` (``drivers``: the same rows, drivers gap-filled)."""
+    site = site_meta_from_attrs(clean.attrs, "<clean table>")
+    timed = add_time_features(drivers, site.latitude)
+    potrad = potential_radiation_for_intervals(
+        clean[schema.TIMESTAMP_START],
+        clean[schema.TIMESTAMP_END],
+        site.latitude,
+        site.longitude,
+        site.utc_offset_hours,
+        use_solar_time,
+    )
+    timed[POTRAD] = np.asarray(potrad, dtype=np.float64)
+    x = timed[list(INPUTS)].to_numpy(np.float64)
+    bad = ~np.isfinite(x).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        missing = INPUTS[int(np.flatnonzero(~np.isfinite(x[i]))[0])]
+        raise DataError(
+            "<clean table, drivers filled>",
+            f"{int(bad.sum())} rows have a driver missing after MDS filling (first: row {i}, "
+            f"{clean[schema.TIMESTAMP_START].iloc[i]})",
+            column=missing,
+            expected="Rg, Tair and VPD with enough observations for MDS in every year",
+        )
+
+    def col(v: Any) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(v, dtype=np.float32)).reshape(-1, 1)
+
+    tensors = {
+        "x": torch.as_tensor(x.astype(np.float32)),
+        "rg": col(timed[schema.SW_IN]),
+        "vpd": col(timed[schema.VPD]),
+        "ta_k": col(timed[schema.TA].to_numpy() + schema.ZERO_CELSIUS_K),
+        OUTPUT: col(clean[schema.NEE]),
+        **{name: col(v) for name, v in labels.items()},
+    }
+    return FullDayData(tensors, assign_split(clean, split_cfg))
+
+
+def _stats(t: torch.Tensor) -> Stats:
+    v = t.numpy().astype(np.float64)
+    if v.ndim == 1:
+        v = v[:, None]
+    mean, std = [], []
+    for j in range(v.shape[1]):
+        c = v[np.isfinite(v[:, j]), j]
+        if c.size == 0:
+            raise DataError("<full-day training rows>", "a target has no finite value")
+        mean.append(float(c.mean()))
+        std.append(float(c.std()) if c.size > 1 and c.std() > 0 else 1.0)
+    return Stats(tuple(mean), tuple(std))
+
+
+def problem_spec(train: Mapping[str, torch.Tensor]) -> ProblemSpec:
+    return ProblemSpec(
+        inputs={"x": _stats(train["x"])},
+        variables={k: _stats(train[k]) for k in (OUTPUT, *LABELS)},
+        output=OUTPUT,
+        context=CONTEXT,
+    )
+
+
+@dataclass
+class TrainedDayNet:
+    name: str
+    seed: int
+    model: PhysicsEncodedNet
+    problem: ProblemSpec
+    history: list[dict[str, Any]]
+    val_mae: float
+
+
+def train_net(
+    name: str,
+    entry: FullDayNet,
+    data: FullDayData,
+    settings: TrainSettings,
+    physics: Mapping[str, Mapping[str, Any]],
+    seed: int,
+) -> TrainedDayNet:
+    """Build and train one network through the phases of its schedule (the core trainer;
+    model selection on the validation rows)."""
+    train, val = data.rows("train"), data.rows("val")
+    if len(train[OUTPUT]) == 0 or len(val[OUTPUT]) == 0:
+        raise DataError(
+            "<full-day table>",
+            f"no measured NEE in the train ({len(train[OUTPUT])}) or validation "
+            f"({len(val[OUTPUT])}) rows",
+            column=schema.NEE,
+        )
+    problem = problem_spec(train)
+    target_std = {k: s.std[0] for k, s in problem.variables.items()}
+    if entry.schedule not in settings.schedules:
+        raise ConfigError(
+            f"params.yaml: nee_fullday.nets.{name} uses schedule {entry.schedule!r}; "
+            f"nee_fullday.train.schedules has {sorted(settings.schedules)}"
+        )
+    trained = runs.fit_network(
+        name,
+        entry.net,
+        problem,
+        physics,
+        settings,
+        entry.schedule,
+        train,
+        val,
+        target_std,
+        seed,
+        OUTPUT,
+    )
+    out = predict(trained.model, val)
+    y = val[OUTPUT].numpy().ravel()
+    mae = float(np.abs(out[OUTPUT].numpy().ravel() - y).mean())
+    log.info(
+        "full-day %s seed %d: validation NEE MAE %.3f (%d train, %d validation rows)",
+        name,
+        seed,
+        mae,
+        len(train[OUTPUT]),
+        len(val[OUTPUT]),
+    )
+    return TrainedDayNet(name, seed, trained.model, problem, trained.result.history, mae)
+
+
+def predict_all(net: TrainedDayNet, data: FullDayData) -> NDArray[np.float64]:
+    """The network's NEE at every row (static: from that row's drivers only)."""
+    out = predict(net.model, data.tensors)
+    return out[OUTPUT].numpy().ravel().astype(np.float64)
+
+
+def train_all(
+    nets: Mapping[str, FullDayNet],
+    data: FullDayData,
+    settings: TrainSettings,
+    physics: Mapping[str, Mapping[str, Any]],
+) -> list[TrainedDayNet]:
+    """Every network of ``settings.models``, each seed of ``settings.seeds``."""
+    unknown = [m for m in settings.models if m not in nets]
+    if unknown:
+        raise ConfigError(
+            f"params.yaml: nee_fullday.train.models {unknown} are not in nee_fullday.nets "
+            f"({sorted(nets)})"
+        )
+    return [
+        train_net(name, nets[name], data, settings, physics, seed)
+        for name in settings.models
+        for seed in settings.seeds
+    ]

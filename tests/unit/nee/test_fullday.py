@@ -1,0 +1,190 @@
+"""Full-day gap-filling (pernn.nee.fullday) on the real US-Tw3 fortnight: MDS and the daytime
+physics alone fill every half hour of a gap without its NEE, scored on the same points."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pernn import io, schema
+from pernn.errors import ConfigError, DataError
+from pernn.flux.daytime import DaytimeConfig
+from pernn.nee import fullday as fd
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "flux"))
+
+
+@pytest.fixture(scope="module")
+def clean():
+    from flux_helpers import US_SLICE, site
+
+    from pernn.flux import clean as cl
+    from pernn.flux.config import CleanConfig, IngestConfig
+    from pernn.flux.readers import read_flux_file
+
+    raw = read_flux_file(US_SLICE, "US-Tw3", site(), IngestConfig())
+    table, _ = cl.clean_table(raw, CleanConfig(), 30, US_SLICE)
+    return table
+
+
+def _gaps(table: pd.DataFrame, days=(5, 8), length_days=1.0) -> pd.DataFrame:
+    ts = table[schema.TIMESTAMP_START]
+    first = ts.iloc[0].normalize()
+    rows = []
+    for rep, d in enumerate(days):
+        start = first + pd.Timedelta(days=d)
+        end = start + pd.Timedelta(days=length_days) - pd.Timedelta(minutes=30)
+        rows.append(
+            {
+                "gap_id": f"test-r{rep}-1d-00",
+                "split": "test",
+                "replicate": rep,
+                "label": "1d",
+                "length_days": length_days,
+                "start": start,
+                "end": end,
+                "n_scored": 0,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def test_fills_see_no_nee_inside_their_gap_and_every_filler_is_scored_on_the_same_points(clean):
+    gaps = _gaps(clean)
+    scores = fd.evaluate_fullday(clean, gaps, fd.FullDayConfig(), DaytimeConfig())
+    assert set(scores["filler"]) == {"mds", "lasslop"}
+    assert set(scores["period"]) == {"day", "night", "all"}
+    for _, grp in scores.groupby(["replicate", "period"]):
+        assert grp["n_scored"].nunique() == 1  # the same points for both fillers
+        assert (grp["n_scored"] > 0).all()
+        assert grp["coverage"].between(0, 1).all()
+    day = scores[scores["period"] == "day"]
+    night = scores[scores["period"] == "night"]
+    both = scores[scores["period"] == "all"]
+    assert (
+        both["n_scored"].to_numpy() == day["n_scored"].to_numpy() + night["n_scored"].to_numpy()
+    ).all()
+    assert np.isfinite(scores["mae"]).all()
+    # a fill never sees the NEE it fills: a different NEE inside the gaps changes no fill
+    indexed = fd.index_gaps(clean, gaps, ["test"])
+    drivers = fd.prepared_drivers(clean)
+    poisoned = clean.copy()
+    for g in indexed:
+        poisoned.iloc[g.a : g.b, poisoned.columns.get_loc(schema.NEE)] += 50.0
+    poisoned_drivers = fd.prepared_drivers(poisoned)
+    for fill in (
+        lambda t, d: fd.fill_mds(t, indexed, fd.MDSConfig()),
+        lambda t, d: fd.fill_lasslop(t, d, indexed, DaytimeConfig()),
+    ):
+        a, b = fill(clean, drivers), fill(poisoned, poisoned_drivers)
+        inside = np.isfinite(a)
+        assert inside.sum() > 0
+        np.testing.assert_array_equal(a, b)
+    # and the scores do see it: the observed values moved, the errors grew
+    worse = fd.evaluate_fullday(poisoned, gaps, fd.FullDayConfig(), DaytimeConfig())
+    assert (worse["mae"].to_numpy() > scores["mae"].to_numpy() + 40).all()
+
+
+def test_equal_points_drop_a_point_for_every_filler_and_coverage_shows_it():
+    observed = np.array([1.0, 2.0, np.nan, 4.0, 5.0, 6.0])
+    day = np.array([True, True, True, False, False, False])
+    fills = {
+        "a": np.array([1.5, 2.5, 0.0, 4.5, 5.5, 6.5]),
+        "b": np.array([np.nan, 2.0, 0.0, 4.0, 5.0, 9.0]),
+    }
+    gap = fd.Gap("g", "test", 0, "1d", 0, 6)
+    rows = {(r["filler"], r["period"]): r for r in fd.score_placement(observed, day, fills, [gap])}
+    assert rows[("a", "day")]["n_scored"] == rows[("b", "day")]["n_scored"] == 1  # row 1 only
+    assert rows[("a", "day")]["mae"] == pytest.approx(0.5)
+    assert rows[("b", "day")]["mae"] == pytest.approx(0.0)
+    assert rows[("a", "day")]["coverage"] == 1.0 and rows[("b", "day")]["coverage"] == 0.5
+    assert rows[("b", "night")]["mae"] == pytest.approx(1.0)  # (0 + 0 + 3) / 3
+    assert rows[("a", "all")]["n_scored"] == 4 and rows[("a", "all")]["n_measured"] == 5
+
+
+def test_bad_gaps_and_config_are_refused_with_what_was_expected(clean):
+    gaps = _gaps(clean)
+    with pytest.raises(DataError, match="missing columns"):
+        fd.index_gaps(clean, gaps.drop(columns=["label"]), ["test"])
+    with pytest.raises(DataError, match="no gaps of splits"):
+        fd.index_gaps(clean, gaps, ["val"])
+    off_grid = gaps.assign(start=gaps["start"] + pd.Timedelta(minutes=10))
+    with pytest.raises(DataError, match="test-r0-1d-00 starts at"):
+        fd.index_gaps(clean, off_grid, ["test"])
+    with pytest.raises(ConfigError, match="nee_fullday.fillers"):
+        fd.FullDayConfig(fillers=("mds", "xgb"))
+
+
+def test_the_stage_writes_scores_summary_and_report(clean, tmp_path):
+    """Without networks (nee_fullday.train null) the stage needs no models folder; with them
+    configured it refuses to run without one."""
+    import copy
+
+    from pernn.config import load_params
+
+    inp = io.write_parquet(clean, tmp_path / "clean.parquet")
+    gaps = io.write_parquet(_gaps(clean, days=(4,)), tmp_path / "gaps.parquet")
+    out = [tmp_path / "scores.csv", tmp_path / "fullday.json", tmp_path / "fullday.md"]
+    with pytest.raises(ConfigError, match="needs --models"):
+        fd.run_fullday(load_params(), inp, gaps, *out)
+    assert not any(p.exists() for p in out)
+    params = copy.deepcopy(load_params())
+    params["nee_fullday"]["train"] = None
+    fd.run_fullday(params, inp, gaps, *out)
+    scores = pd.read_csv(out[0])
+    assert len(scores) == 2 * 3  # fillers x periods, one placement
+    summary = io.read_json(out[1])
+    assert summary["site"] == "US-Tw3" and len(summary["summary"]) == 6
+    text = out[2].read_text()
+    assert "| mds |" in text and "| lasslop |" in text and "## test gaps, night" in text
+
+
+def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_path):
+    """The stage with networks on the fortnight (split moved inside it: train, validation and
+    test days): PERNN with the lasslop block and an FCNN, Phase I on the windowed parameters,
+    MLflow runs per seed, saved models that load, scores on the same points as MDS."""
+    import copy
+
+    import mlflow
+    import yaml
+
+    from pernn.config import load_params
+    from pernn.nn.checkpoint import load_model
+
+    params = copy.deepcopy(load_params())
+    params["tracking"] = {"uri": f"sqlite:///{tmp_path / 'mlflow.db'}", "enabled": True}
+    first = clean[schema.TIMESTAMP_START].iloc[0].normalize()
+    split = params["flux_sites"]["US-Tw3"]["split"]
+    split.update(
+        train_start=None,
+        val_start=str((first + pd.Timedelta(days=7)).date()),
+        test_start=str((first + pd.Timedelta(days=10)).date()),
+        test_end=None,
+    )
+    section = params["nee_fullday"]
+    train = section["train"]
+    train.update(models=["pernn_day", "fcnn_day"], seeds=[0], max_epochs=2)
+    for entry in section["nets"].values():
+        entry["net"]["encoder"]["hidden"] = [8]
+    inp = io.write_parquet(clean, tmp_path / "clean.parquet")
+    gaps = io.write_parquet(_gaps(clean, days=(11,)), tmp_path / "gaps.parquet")
+    out = [tmp_path / "scores.csv", tmp_path / "fullday.json", tmp_path / "fullday.md"]
+    result = fd.run_fullday(params, inp, gaps, *out, models_root=tmp_path / "models")
+    scores = pd.read_csv(out[0])
+    assert set(scores["filler"]) == {"mds", "lasslop", "pernn_day", "fcnn_day"}
+    for _, grp in scores.groupby("period"):
+        assert grp["n_scored"].nunique() == 1
+    assert set(result["networks"]) == {"pernn_day", "fcnn_day"}
+    model, info = load_model(tmp_path / "models" / "pernn_day" / "seed_0" / "model.pt")
+    assert info["meta"]["study"] == "fullday" and model.physics is not None
+    assert type(model.physics).__name__ == "LasslopNEE"
+    client = mlflow.MlflowClient(tracking_uri=params["tracking"]["uri"])
+    exp = client.get_experiment_by_name("nee")
+    runs = client.search_runs([exp.experiment_id], "tags.study = 'fullday'")
+    assert {r.data.tags.get("model") for r in runs} >= {"pernn_day", "fcnn_day"}
+    assert "| pernn_day |" in out[2].read_text()
+    assert yaml.safe_load(yaml.safe_dump(result["config"]))  # plain data
