@@ -37,7 +37,10 @@ from torch import Tensor, nn
 from pernn.nn.blocks import MLP
 from pernn.nn.physics import PhysicsBlock
 
-Transform = Literal["affine", "softplus", "none"]
+Transform = Literal["affine", "softplus", "none", "relative"]
+# a relative head's factor stays within exp(+-2) = 0.14 ... 7.4 (smoothly: b tanh(h / b)), so
+# a driver outside the training range cannot scale a physical parameter without bound
+RELATIVE_MAX_LOG_FACTOR = 2.0
 
 
 class Normalizer(nn.Module):
@@ -62,8 +65,12 @@ class Head(nn.Module):
 
     ``affine``: ``v = mean + std * h``; ``softplus``: ``v = softplus(mean + std * h)``, which is
     positive and equal to the affine map away from zero (positivity of E0 and rb);
-    ``none``: ``v = h``. ``mean``/``std`` are the training labels' statistics (buffers), so the
-    network works in standardised units while its outputs are physical."""
+    ``none``: ``v = h``; ``relative``: ``v = prior * exp(2 tanh(h / 2))`` with ``prior`` a
+    value the batch brings (``priors``: one declared context key per output, e.g. a parameter
+    estimated outside a gap), so the head corrects a physical estimate by a bounded factor and,
+    with its output layer zeroed at construction, starts exactly at the prior. ``mean``/``std``
+    are the training labels' statistics (buffers), so the network works in standardised units
+    while its outputs are physical."""
 
     mean: Tensor
     std: Tensor
@@ -75,19 +82,37 @@ class Head(nn.Module):
         mean: Sequence[float],
         std: Sequence[float],
         transform: Transform = "affine",
+        priors: Sequence[str] = (),
     ) -> None:
         super().__init__()
         if block.out_features != len(names):
             raise ValueError(f"head block has {block.out_features} outputs for {list(names)}")
+        if (transform == "relative") != bool(priors) or (priors and len(priors) != len(names)):
+            raise ValueError(
+                f"head {list(names)}: transform {transform!r} with priors {list(priors)}; a "
+                "relative head needs one prior per output, other transforms none"
+            )
         self.block = block
         self.names = tuple(names)
         self.transform = transform
+        self.priors = tuple(priors)
         self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
         self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
+        if transform == "relative":
+            last = [m for m in block.modules() if isinstance(m, nn.Linear)][-1]
+            with torch.no_grad():
+                last.weight.zero_()
+                last.bias.zero_()
 
-    def forward(self, z: Tensor) -> dict[str, Tensor]:
+    def forward(self, z: Tensor, batch: Mapping[str, Tensor] | None = None) -> dict[str, Tensor]:
         h = self.block(z)
-        if self.transform == "none":
+        if self.transform == "relative":
+            if batch is None:
+                raise ValueError(f"head {list(self.names)} is relative: it needs the batch")
+            prior = torch.cat([batch[k].reshape(-1, 1) for k in self.priors], dim=-1)
+            b = RELATIVE_MAX_LOG_FACTOR
+            v = prior * torch.exp(b * torch.tanh(h / b))
+        elif self.transform == "none":
             v = h
         else:
             v = self.mean + self.std * h
@@ -170,7 +195,7 @@ class PhysicsEncodedNet(nn.Module):
         z = self.encoder(x)
         out: dict[str, Tensor] = {}
         for head in self.heads.values():
-            out.update(head(z))
+            out.update(head(z, batch))
         if self.physics is not None:
             # the physics reads only declared context (e.g. temperature) and the model's own
             # outputs: never a target that happens to share a name with a variable

@@ -55,6 +55,8 @@ class HeadConfig:
     outputs: tuple[str, ...]
     block: MLPConfig = field(default_factory=MLPConfig)
     transform: Transform = "affine"
+    # transform relative: output -> the context key of its prior (v = prior * exp(h))
+    priors: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -96,12 +98,23 @@ def build_model(
         if missing:
             raise KeyError(f"no statistics for head outputs {missing}; have {problem.variables}")
         stats = [problem.variables[n] for n in hc.outputs]
+        if hc.transform == "relative" or hc.priors:
+            unset = [n for n in hc.outputs if n not in hc.priors]
+            undeclared = [k for k in hc.priors.values() if k not in problem.context]
+            if hc.transform != "relative" or unset or undeclared:
+                raise ValueError(
+                    f"head {list(hc.outputs)}: transform {hc.transform!r}, priors "
+                    f"{hc.priors}: a relative head needs a prior for every output "
+                    f"(missing {unset}), each a declared context key (not in "
+                    f"{list(problem.context)}: {undeclared})"
+                )
         return Head(
             MLP(latent, hc.block, out_dim=len(hc.outputs)),
             hc.outputs,
             mean=[s.mean[0] for s in stats],
             std=[s.std[0] for s in stats],
             transform=hc.transform,
+            priors=[hc.priors[n] for n in hc.outputs] if hc.priors else (),
         )
 
     heads = nn.ModuleDict({name: head(hc) for name, hc in cfg.heads.items()})

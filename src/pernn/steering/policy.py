@@ -323,6 +323,8 @@ def _mlp_ops(mlp: Any) -> list[Op]:
 
 
 def _head(h: Any) -> NumpyHead:
+    if h.transform not in ("affine", "softplus", "none"):
+        raise TypeError(f"cannot export a head with transform {h.transform!r}")
     return NumpyHead(tuple(h.names), _mlp_ops(h.block), _np(h.mean), _np(h.std), h.transform)
 
 

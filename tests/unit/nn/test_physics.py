@@ -195,3 +195,96 @@ def test_lasslop_is_a_parameter_free_block_a_pernn_predicts_through():
     torch.testing.assert_close(out["nee"], out["nee_physics"] + out["residual"])
     out["nee"].sum().backward()
     assert all(p.grad is not None for p in net.heads.parameters())
+
+
+def _relative_pernn(priors=None, context=("rg", "vpd", "ta_k", "alpha_p", "beta0_p", "rb_p")):
+    from pernn.nn.blocks import MLPConfig
+    from pernn.nn.registry import (
+        HeadConfig,
+        NeuralModelConfig,
+        ProblemSpec,
+        ResidualConfig,
+        Stats,
+        build_model,
+    )
+
+    names = ("alpha", "beta0", "k", "rb", "e0")
+    problem = ProblemSpec(
+        inputs={"x": Stats((0.0,) * 3, (1.0,) * 3)},
+        variables={n: Stats((1.0,), (0.5,)) for n in (*names, "nee")},
+        output="nee",
+        context=context,
+    )
+    priors = {"alpha": "alpha_p", "beta0": "beta0_p", "rb": "rb_p"} if priors is None else priors
+    cfg = NeuralModelConfig(
+        encoder=MLPConfig(hidden=(8,)),
+        heads={
+            "light": HeadConfig(
+                ("alpha", "beta0", "rb"), MLPConfig(hidden=(4,)), "relative", priors
+            ),
+            "rest": HeadConfig(("k", "e0"), transform="softplus"),
+        },
+        physics="lasslop",
+        residual=ResidualConfig(MLPConfig(hidden=(4,))),
+    )
+    torch.manual_seed(0)
+    return build_model(cfg, problem, {"lasslop": {}}), cfg, problem
+
+
+def test_a_relative_head_starts_at_its_prior_and_learns_a_factor():
+    """transform relative: v = prior * exp(h), the output layer zeroed at construction, so a
+    gap-filling PERNN starts as the physics with the parameters estimated outside the gap."""
+    net, _, _ = _relative_pernn()
+    env = _lasslop_env(n=32)
+    priors = {"alpha_p": env["alpha"], "beta0_p": env["beta0"], "rb_p": env["rb"]}
+    batch = {
+        "x": torch.randn(32, 3),
+        **{k: env[k].float() for k in ("rg", "vpd", "ta_k")},
+        **{k: v.float() for k, v in priors.items()},
+    }
+    out = net(batch)
+    for name in ("alpha", "beta0", "rb"):
+        torch.testing.assert_close(out[name], priors[f"{name}_p"].float(), rtol=0, atol=0)
+    # with the head's factor changed, the parameter moves by exactly that factor
+    last = [m for m in net.heads["light"].block.modules() if isinstance(m, torch.nn.Linear)][-1]
+
+    def raw(factor):  # the head output giving this factor: exp(2 tanh(h / 2)) = factor
+        return 2.0 * math.atanh(math.log(factor) / 2.0)
+
+    with torch.no_grad():
+        last.bias.copy_(torch.tensor([raw(2.0), 0.0, raw(0.5)]))
+    out = net(batch)
+    torch.testing.assert_close(out["alpha"], 2.0 * priors["alpha_p"].float())
+    torch.testing.assert_close(out["rb"], 0.5 * priors["rb_p"].float())
+    out["nee"].sum().backward()
+    assert last.weight.grad is not None and last.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="needs the batch"):
+        net.heads["light"](torch.zeros(2, 8))
+    # bounded: a head output far outside the training range scales by at most exp(2)
+    with torch.no_grad():
+        last.bias.fill_(1e6)
+    assert torch.all(net(batch)["alpha"] <= math.exp(2.0) * priors["alpha_p"].float() * 1.0001)
+
+
+def test_a_relative_head_needs_declared_priors_for_every_output():
+    with pytest.raises(ValueError, match="missing \\['rb'\\]"):
+        _relative_pernn(priors={"alpha": "alpha_p", "beta0": "beta0_p"})
+    with pytest.raises(ValueError, match="rb_p"):
+        _relative_pernn(context=("rg", "vpd", "ta_k", "alpha_p", "beta0_p"))
+
+
+def test_a_model_with_relative_heads_saves_and_loads(tmp_path):
+    from pernn.nn.checkpoint import load_model, save_model
+
+    net, cfg, problem = _relative_pernn()
+    path = save_model(net, tmp_path / "model.pt", cfg, problem, {"lasslop": {}})
+    loaded, _ = load_model(path)
+    env = _lasslop_env(n=8)
+    batch = {
+        "x": torch.randn(8, 3),
+        **{k: env[k].float() for k in ("rg", "vpd", "ta_k")},
+        "alpha_p": env["alpha"].float(),
+        "beta0_p": env["beta0"].float(),
+        "rb_p": env["rb"].float(),
+    }
+    torch.testing.assert_close(loaded(batch)["nee"], net.eval()(batch)["nee"], rtol=0, atol=0)
