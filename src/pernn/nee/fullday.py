@@ -142,7 +142,7 @@ def index_gaps(table: pd.DataFrame, gaps: pd.DataFrame, splits: Sequence[str]) -
     out = []
     for row in chosen.itertuples(index=False):
         a = int(ts.searchsorted(row.start))
-        b = int(ts.searchsorted(row.end, side="right"))
+        b = int(ts.searchsorted(row.end))  # end: the start of the first row after the gap
         if a >= len(ts) or ts.iloc[a] != row.start:
             raise DataError(
                 "gaps table",

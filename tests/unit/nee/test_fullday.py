@@ -37,7 +37,7 @@ def _gaps(table: pd.DataFrame, days=(5, 8), length_days=1.0) -> pd.DataFrame:
     rows = []
     for rep, d in enumerate(days):
         start = first + pd.Timedelta(days=d)
-        end = start + pd.Timedelta(days=length_days) - pd.Timedelta(minutes=30)
+        end = start + pd.Timedelta(days=length_days)  # gaps_nee: the first row after the gap
         rows.append(
             {
                 "gap_id": f"test-r{rep}-1d-00",
@@ -51,6 +51,19 @@ def _gaps(table: pd.DataFrame, days=(5, 8), length_days=1.0) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+def test_gap_rows_are_those_of_the_night_study(clean):
+    """A gap is [start, end) as gaps_nee writes it: 48 half hours a day, the rows the night
+    study (pernn.nee.gaps.index_gaps) fills."""
+    from pernn.nee import gaps as night
+
+    gaps = _gaps(clean)
+    table = clean.assign(**{schema.IS_NIGHT: False})
+    ours = fd.index_gaps(clean, gaps, ["test"])
+    theirs = night.index_gaps(table, gaps)
+    assert [(g.a, g.b) for g in ours] == [(g.a, g.b) for g in theirs]
+    assert all(g.b - g.a == 48 for g in ours)
 
 
 def test_fills_see_no_nee_inside_their_gap_and_every_filler_is_scored_on_the_same_points(clean):
