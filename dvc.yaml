@@ -844,6 +844,8 @@ stages:
       - pipelines/fullday_nee.py
       - src/pernn/nee/fullday.py
       - src/pernn/nee/fullday_model.py
+      - src/pernn/nee/fullday_gap.py
+      - src/pernn/nee/gaps.py
       - src/pernn/nee/stages.py
       - src/pernn/flux/daytime.py
       - src/pernn/flux/solar.py
@@ -858,6 +860,7 @@ stages:
     params:
       - nee_data.site
       - nee_fullday
+      - nee_gaps                  # the gap-conditioned networks' simulated gaps
       - partition_day_flux
       - physics.lasslop
       - flux_sites.${nee_data.site}.split

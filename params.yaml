@@ -487,8 +487,55 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
         heads: {}
         physics: null
         direct: {outputs: [nee], block: {hidden: [32], layer: skip}}
+    # gap-conditioned (inputs: gap, docs/nee.md): the drivers plus the daytime physics refitted
+    # outside the gap (its windows' parameters interpolated to the half hour, the distance to
+    # the nearer window, the physics' NEE); trained on simulated gaps in the training years
+    pernn_gap:
+      schedule: gap
+      inputs: gap
+      description: drivers + the physics outside the gap -> factors on its parameters -> Lasslop NEE + residual
+      net:
+        encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
+        heads:
+          # relative: parameter = the estimate outside the gap x a bounded factor that starts
+          # at 1, so the network starts as the physics alone
+          light:
+            outputs: [alpha, beta0, k, rb, e0]
+            block: {hidden: [32], layer: skip}
+            transform: relative
+            priors: {alpha: alpha_local, beta0: beta0_local, k: k_local, rb: rb_local, e0: e0_local}
+        physics: lasslop
+        physics_mode: forward
+        residual: {block: {hidden: [32], layer: skip}, source: latent}
+    penn_gap:
+      schedule: gap
+      inputs: gap
+      description: pernn_gap without the residual block
+      net:
+        encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
+        heads:
+          light:
+            outputs: [alpha, beta0, k, rb, e0]
+            block: {hidden: [32], layer: skip}
+            transform: relative
+            priors: {alpha: alpha_local, beta0: beta0_local, k: k_local, rb: rb_local, e0: e0_local}
+        physics: lasslop
+        physics_mode: forward
+        residual: null
+    fcnn_gap:
+      schedule: fcnn
+      inputs: gap
+      description: pernn_gap's inputs and trunk with a direct NEE head, no physics
+      net:
+        encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
+        heads: {}
+        physics: null
+        direct: {outputs: [nee], block: {hidden: [32], layer: skip}}
+  gap_training:                   # the gap-conditioned networks' simulated gaps (nee_gaps' lengths, counts)
+    replicates: 2                 # placements per length in the train years and in the validation year
+    seed: 1000                    # other placements than gaps_nee's
   train:                          # the core TrainSettings (null: MDS and lasslop only)
-    models: [pernn_day, penn_day, fcnn_day]
+    models: [pernn_day, penn_day, fcnn_day, pernn_gap, penn_gap, fcnn_gap]
     seeds: [0, 1]
     batch_size: 512
     lr: 0.001
@@ -511,6 +558,23 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
           epochs: 130
           trainable: [all]
           losses: {nee: 1.0}
+          early_stopping: {monitor: val/nee_mae, patience: 10}
+      gap:                        # the gap-conditioned PERNN/PENN: the relative heads start at the
+        - name: end_to_end        # physics' parameters outside the gap (their warm start), one phase:
+          epochs: 100             # measured NEE, the parameters kept near that estimate (prior terms)
+          trainable: [all]        # and, weakly, near the windows fitted with the gap's data (labels)
+          losses:
+            nee: 1.0
+            alpha_prior: {weight: 1.0, pred: alpha, target: alpha_local}
+            beta0_prior: {weight: 1.0, pred: beta0, target: beta0_local}
+            k_prior: {weight: 1.0, pred: k, target: k_local}
+            rb_prior: {weight: 1.0, pred: rb, target: rb_local}
+            e0_prior: {weight: 1.0, pred: e0, target: e0_local}
+            alpha: 0.1
+            beta0: 0.1
+            k: 0.1
+            rb: 0.1
+            e0: 0.1
           early_stopping: {monitor: val/nee_mae, patience: 10}
 
 report_nee:

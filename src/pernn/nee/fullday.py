@@ -48,13 +48,29 @@ from pernn.errors import ConfigError, DataError
 from pernn.flux import daytime
 from pernn.flux.readers import site_meta_from_attrs
 from pernn.flux.solar import potential_radiation_for_intervals
-from pernn.nee.fullday_model import FullDayNet
+from pernn.nee.fullday_model import FullDayData, FullDayNet, TrainedDayNet
 from pernn.train.runs import TrainSettings
 
 log = logging.getLogger(__name__)
 
 FILLERS = ("mds", "lasslop")
 PERIODS = ("day", "night", "all")
+
+
+@dataclass(frozen=True)
+class GapTrainingConfig:
+    """Section ``nee_fullday.gap_training``: the simulated placements (lengths and counts of
+    ``nee_gaps``) per training split."""
+
+    replicates: int = 2
+    seed: int = 1000  # not gaps_nee's seed: other placements than the scored ones
+
+    def __post_init__(self) -> None:
+        if self.replicates < 1:
+            raise ConfigError(
+                f"params.yaml: nee_fullday.gap_training.replicates is {self.replicates}; "
+                "expected at least 1"
+            )
 
 
 @dataclass(frozen=True)
@@ -67,6 +83,9 @@ class FullDayConfig:
     label_max_days: float = 4.0  # Phase I labels: the nearest good window within this
     nets: dict[str, FullDayNet] = field(default_factory=dict)  # network entries
     train: TrainSettings | None = None  # which nets train, seeds, phases (None: no networks)
+    gap_training: GapTrainingConfig = field(
+        default_factory=GapTrainingConfig
+    )  # simulated gaps (inputs: gap nets)
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.fillers if f not in FILLERS]
@@ -86,6 +105,11 @@ class FullDayConfig:
     @property
     def networks(self) -> tuple[str, ...]:
         return tuple(self.train.models) if self.train is not None else ()
+
+    @property
+    def gap_networks(self) -> tuple[str, ...]:
+        """The networks of :attr:`networks` with ``inputs: gap``."""
+        return tuple(n for n in self.networks if n in self.nets and self.nets[n].inputs == "gap")
 
 
 def prepared_drivers(clean: pd.DataFrame) -> pd.DataFrame:
@@ -161,16 +185,31 @@ def _hidden(table: pd.DataFrame, gaps: Sequence[Gap]) -> pd.DataFrame:
     return out
 
 
-def fill_lasslop(
+@dataclass
+class LasslopContext:
+    """The daytime partitioning refitted with a placement's gaps hidden, at every row of the
+    table: ``nee`` (RECO_DT - GPP_DT at the gaps' rows, NaN elsewhere) and, for the
+    gap-conditioned networks, the parameters of the neighbouring good windows interpolated as
+    the partitioning interpolates their predictions, with the distance in days to the nearer
+    window (:func:`~pernn.nee.fullday_model.interpolated_window`; rows of the touched years,
+    NaN elsewhere)."""
+
+    nee: NDArray[np.float64]
+    params: dict[str, NDArray[np.float64]]
+    distance_days: NDArray[np.float64]
+
+
+def lasslop_context(
     clean: pd.DataFrame,
     drivers: pd.DataFrame,
     gaps: Sequence[Gap],
     cfg: daytime.DaytimeConfig,
-) -> NDArray[np.float64]:
-    """``RECO_DT - GPP_DT`` at every row of ``gaps`` (NaN elsewhere), from a daytime
-    partitioning of the calendar years the gaps touch with their NEE hidden, prepared as the
+) -> LasslopContext:
+    """Partition the calendar years ``gaps`` touch with their NEE hidden, prepared as the
     ``partition_day_flux`` stage prepares it (filled drivers ``drivers``; the NEE uncertainty
-    from the measured drivers of ``clean``)."""
+    from the measured NEE of ``clean`` with the gaps hidden)."""
+    from pernn.nee.fullday_model import interpolated_window
+
     hidden = _hidden(drivers, gaps)
     years_all = hidden[schema.TIMESTAMP_START].dt.year.to_numpy()
     touched = sorted({int(y) for g in gaps for y in np.unique(years_all[g.a : g.b])})
@@ -188,7 +227,26 @@ def fill_lasslop(
     for g in gaps:
         mask[g.a : g.b] = True
     out[~mask] = np.nan
-    return out
+    near, dist = interpolated_window(result.table, result.windows)
+    params = {}
+    for name, v in near.items():
+        params[name] = np.full(len(drivers), np.nan)
+        params[name][rows] = v
+    distance = np.full(len(drivers), np.nan)
+    distance[rows] = dist
+    return LasslopContext(out, params, distance)
+
+
+def fill_lasslop(
+    clean: pd.DataFrame,
+    drivers: pd.DataFrame,
+    gaps: Sequence[Gap],
+    cfg: daytime.DaytimeConfig,
+) -> NDArray[np.float64]:
+    """``RECO_DT - GPP_DT`` at every row of ``gaps`` (NaN elsewhere), from a daytime
+    partitioning of the calendar years the gaps touch with their NEE hidden
+    (:func:`lasslop_context`)."""
+    return lasslop_context(clean, drivers, gaps, cfg).nee
 
 
 def fill_mds(clean: pd.DataFrame, gaps: Sequence[Gap], cfg: MDSConfig) -> NDArray[np.float64]:
@@ -258,10 +316,12 @@ def evaluate_fullday(
     day_cfg: daytime.DaytimeConfig,
     networks: Mapping[str, NDArray[np.float64]] | None = None,
     drivers: pd.DataFrame | None = None,
+    trained: TrainedNetworks | None = None,
 ) -> pd.DataFrame:
     """Fill and score every (split, length, placement): the long score table. ``networks``:
-    trained networks' NEE at every row (key ``<name>@<seed>``; static models, so a gap's fill
-    is their prediction from its drivers)."""
+    static networks' NEE at every row (key ``<name>@<seed>``: a gap's fill is their prediction
+    from its drivers); ``trained``: the gap-conditioned networks, which fill each placement
+    from its own refit of the daytime physics."""
     if schema.NEE not in clean.columns:
         raise DataError("clean table", "no NEE column", column=schema.NEE)
     gaps = index_gaps(clean, gaps_table, cfg.splits)
@@ -278,8 +338,17 @@ def evaluate_fullday(
         fills: dict[str, NDArray[np.float64]] = {}
         if "mds" in cfg.fillers:
             fills["mds"] = fill_mds(clean, members, mds_cfg)
-        if "lasslop" in cfg.fillers:
-            fills["lasslop"] = fill_lasslop(clean, drivers, members, day_cfg)
+        gap_nets = trained.gap if trained is not None else []
+        if "lasslop" in cfg.fillers or gap_nets:
+            ctx = lasslop_context(clean, drivers, members, day_cfg)
+            if "lasslop" in cfg.fillers:
+                fills["lasslop"] = ctx.nee
+            if gap_nets:
+                from pernn.nee.fullday_gap import predict_gaps
+
+                assert trained is not None and trained.data is not None
+                for net in gap_nets:
+                    fills[f"{net.name}@{net.seed}"] = predict_gaps(net, trained.data, ctx, members)
         mask = np.zeros(len(clean), dtype=bool)
         for g in members:
             mask[g.a : g.b] = True
@@ -329,7 +398,7 @@ LENGTH_ORDER = ("1d", "1w", "1m", "1q")
 def report_markdown(summary: pd.DataFrame, meta: Mapping[str, Any]) -> str:
     """The full-day gap tables: MAE mean ± sd over placements, coverage, scored points."""
     lines = [
-        "# Full-day NEE gap-filling: MDS against the daytime physics alone",
+        "# Full-day NEE gap-filling: MDS, the daytime physics alone and full-day networks",
         "",
         f"Generated by `dvc repro fullday_nee` at commit {meta['commit']}; site "
         f"{meta['site']}; gaps: `gaps_nee`'s {', '.join(meta['splits'])} placements. "
@@ -347,16 +416,33 @@ def report_markdown(summary: pd.DataFrame, meta: Mapping[str, Any]) -> str:
             "## Full-day networks",
             "",
             "Trained on the site's temporal split (train years, early stopping on the validation "
-            "year; the test years are never seen); inputs: MDS-filled Rg, Tair, VPD, potential "
-            "radiation, time encodings. Validation NEE MAE (all half hours) per seed.",
+            "year; the test years are never seen). `drivers`: static networks of the MDS-filled "
+            "Rg, Tair, VPD, potential radiation and time encodings, trained on every half hour of "
+            "the training years. `gap`: gap-conditioned networks (src/pernn/nee/fullday_gap.py), "
+            "the same drivers plus the daytime physics refitted outside the gap (the nearest "
+            "window's parameters, its distance, the physics' NEE), trained on simulated gaps in "
+            "the training years. Validation NEE MAE per seed (on the network's own validation "
+            "rows: every half hour, or the simulated validation gaps).",
             "",
-            "| network | parameters | validation MAE per seed |",
-            "|---|---|---|",
+            "| network | inputs | parameters | training rows | validation MAE per seed |",
+            "|---|---|---|---|---|",
         ]
+        inputs = meta.get("inputs") or {}
         for name, seeds in trained.items():
             first = next(iter(seeds.values()))
             maes = ", ".join(f"{v['val']['nee_mae']:.3f}" for v in seeds.values())
-            lines.append(f"| {name} | {first['parameters']['total']:,} | {maes} |")
+            n_rows = first.get("n_rows", {}).get("train")
+            rows_txt = f"{n_rows:,}" if isinstance(n_rows, int) else "–"
+            lines.append(
+                f"| {name} | {inputs.get(name, 'drivers')} | {first['parameters']['total']:,} "
+                f"| {rows_txt} | {maes} |"
+            )
+        if meta.get("gap_physics_val_mae") is not None:
+            lines += [
+                "",
+                "On the simulated validation gaps the physics alone (lasslop) has NEE MAE "
+                f"{meta['gap_physics_val_mae']:.3f}: the gap-conditioned networks' yardstick.",
+            ]
         lines += [""]
     for split in meta["splits"]:
         part = summary[summary["split"] == split]
@@ -411,6 +497,20 @@ def report_markdown(summary: pd.DataFrame, meta: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class TrainedNetworks:
+    """What :func:`train_networks` returns: the static networks' NEE at every row
+    (``<name>@<seed>``), the gap-conditioned networks (they fill per placement), the all-row
+    tensors they predict from, and the per-seed summaries per network."""
+
+    static: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    gap: list[TrainedDayNet] = field(default_factory=list)
+    data: FullDayData | None = None
+    summaries: dict[str, Any] = field(default_factory=dict)
+    # the physics alone on the gap-conditioned networks' validation rows (their yardstick)
+    gap_physics_val_mae: float | None = None
+
+
 def train_networks(
     params: Mapping[str, Any],
     cfg: FullDayConfig,
@@ -419,10 +519,11 @@ def train_networks(
     day_cfg: daytime.DaytimeConfig,
     models_root: Path,
     data_version: str,
-) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+) -> TrainedNetworks:
     """Train every network of ``nee_fullday.train.models`` for each seed (MLflow: a parent run
-    per network, a nested run per seed; models under ``models_root/<name>/seed_<k>/``) and
-    return their NEE at every row (``<name>@<seed>``) with the per-seed summaries."""
+    per network, a nested run per seed; models under ``models_root/<name>/seed_<k>/``); the
+    gap-conditioned ones on the simulated gaps of the train and validation years
+    (:mod:`pernn.nee.fullday_gap`)."""
     import os
 
     from pernn.config import get_section
@@ -435,7 +536,7 @@ def train_networks(
     from pernn.train import runs
 
     if cfg.train is None or not cfg.networks:
-        return {}, {}
+        return TrainedNetworks()
     site = site_meta_from_attrs(clean.attrs, "<clean table>")
     split_cfg: SplitDatesConfig = from_dict(
         SplitDatesConfig,
@@ -449,6 +550,7 @@ def train_networks(
     part = daytime.partition_daytime(prepared, site, day_cfg, source="<clean table>")
     labels = fm.window_labels(part.table, part.windows, cfg.label_max_days)
     data = fm.build_data(clean, drivers, split_cfg, labels, day_cfg.use_solar_time)
+    gap_data = _gap_data(params, cfg, clean, drivers, day_cfg, data) if cfg.gap_networks else None
     physics = dict(get_section(params, "physics")) if "physics" in params else {}
     tracker = tracker_for(params)
     ctx = runs.RunContext(
@@ -460,8 +562,16 @@ def train_networks(
         dataset={"name": f"{site.site_id} full day", "source": "clean", "digest": data_version},
     )
     settings = cfg.train
-    preds: dict[str, NDArray[np.float64]] = {}
-    summaries: dict[str, Any] = {}
+    result = TrainedNetworks(data=data)
+    if gap_data is not None:
+        from pernn.nee.fullday_gap import physics_alone_mae
+
+        result.gap_physics_val_mae = physics_alone_mae(gap_data)
+        log.info(
+            "simulated validation gaps: the physics alone's NEE MAE %.3f (%d rows)",
+            result.gap_physics_val_mae,
+            len(gap_data.rows("val")[fm.OUTPUT]),
+        )
     for name in settings.models:
         if name not in cfg.nets:
             raise ConfigError(
@@ -469,9 +579,12 @@ def train_networks(
                 f"({sorted(cfg.nets)})"
             )
         entry = cfg.nets[name]
+        rows = gap_data if entry.inputs == "gap" and gap_data is not None else data
 
-        def train(seed: int, out: Path, run: Run, name: str = name, entry: Any = entry) -> Any:
-            net = fm.train_net(name, entry, data, settings, physics, seed)
+        def train(
+            seed: int, out: Path, run: Run, name: str = name, entry: Any = entry, rows: Any = rows
+        ) -> Any:
+            net = fm.train_net(name, entry, rows, settings, physics, seed)
             run.log_history(net.history)
             save_model(
                 net.model,
@@ -482,7 +595,10 @@ def train_networks(
                 meta={"name": name, "seed": seed, "study": "fullday"},
             )
             io.write_csv(pd.DataFrame(net.history), out / "history.csv", index=False)
-            preds[f"{name}@{seed}"] = fm.predict_all(net, data)
+            if entry.inputs == "gap":
+                result.gap.append(net)
+            else:
+                result.static[f"{name}@{seed}"] = fm.predict_all(net, data)
             return {
                 "model": name,
                 "seed": seed,
@@ -502,7 +618,7 @@ def train_networks(
                 }
             )
 
-        summaries[name] = runs.train_seeds(
+        result.summaries[name] = runs.train_seeds(
             name,
             list(settings.seeds),
             models_root / name,
@@ -512,9 +628,34 @@ def train_networks(
             {**runs.network_tags(name, entry.net), "study": "fullday"},
             {"entry": to_dict(entry), "train": to_dict(settings.train_config(entry.schedule))},
             params_for_seed,
-            {"train": len(data.rows("train")[fm.OUTPUT]), "val": len(data.rows("val")[fm.OUTPUT])},
+            {"train": len(rows.rows("train")[fm.OUTPUT]), "val": len(rows.rows("val")[fm.OUTPUT])},
         )
-    return preds, summaries
+    return result
+
+
+def _gap_data(
+    params: Mapping[str, Any],
+    cfg: FullDayConfig,
+    clean: pd.DataFrame,
+    drivers: pd.DataFrame,
+    day_cfg: daytime.DaytimeConfig,
+    data: FullDayData,
+) -> FullDayData:
+    """The gap-conditioned networks' rows: simulated placements of ``nee_gaps``' lengths and
+    counts in the train and validation years, each refitted with its gaps hidden."""
+    from pernn.config import get_section
+    from pernn.nee import fullday_gap as fg
+    from pernn.nee.config import GapsConfig
+
+    gaps_cfg: GapsConfig = from_dict(
+        GapsConfig, dict(get_section(params, "nee_gaps")), where="params.yaml:nee_gaps"
+    )
+    day = day_flags(clean, drivers, day_cfg)
+    placements = {
+        which: fg.simulated_placements(clean, data.split, day, gaps_cfg, which, cfg.gap_training)
+        for which in fg.SPLITS
+    }
+    return fg.build_gap_data(clean, drivers, data, day_cfg, placements)
 
 
 def run_fullday(
@@ -549,11 +690,13 @@ def run_fullday(
     # the models folder appears only with the other outputs (a failed run leaves no part of it)
     models = io.atomic_dir(models_root) if models_root is not None else contextlib.nullcontext()
     with models as root:
-        preds, trained = train_networks(
+        trained = train_networks(
             params, cfg, clean, drivers, day_cfg, Path(root or "."), file_digest(clean_path)
         )
         t_train = time.monotonic() - t0
-        scores = evaluate_fullday(clean, gaps_table, cfg, day_cfg, preds, drivers)
+        scores = evaluate_fullday(
+            clean, gaps_table, cfg, day_cfg, trained.static, drivers, trained
+        )
         summary = summarise(scores)
         result = _write_outputs(
             cfg,
@@ -561,7 +704,8 @@ def run_fullday(
             clean_path,
             scores,
             summary,
-            trained,
+            trained.summaries,
+            trained.gap_physics_val_mae,
             t0,
             t_train,
             scores_out,
@@ -578,6 +722,7 @@ def _write_outputs(
     scores: pd.DataFrame,
     summary: pd.DataFrame,
     trained: Mapping[str, Any],
+    gap_physics_val_mae: float | None,
     t0: float,
     t_train: float,
     scores_out: Path,
@@ -593,6 +738,8 @@ def _write_outputs(
         "splits": list(cfg.splits),
         "fillers": [*cfg.fillers, *cfg.networks],
         "trained": trained,
+        "inputs": {name: cfg.nets[name].inputs for name in cfg.networks},
+        "gap_physics_val_mae": gap_physics_val_mae,
     }
     io.write_csv(scores, scores_out, index=False, stable_floats=True)
     result = {
@@ -600,9 +747,15 @@ def _write_outputs(
         "site": site.site_id,
         "seconds": time.monotonic() - t0,
         "train_seconds": t_train,
+        "gap_physics_val_mae": gap_physics_val_mae,
         "networks": {
             name: {
-                s: {"val_nee_mae": v["val"]["nee_mae"], "parameters": v["parameters"]["total"]}
+                s: {
+                    "inputs": cfg.nets[name].inputs,
+                    "val_nee_mae": v["val"]["nee_mae"],
+                    "parameters": v["parameters"]["total"],
+                    "n_rows": v["n_rows"],
+                }
                 for s, v in seeds.items()
             }
             for name, seeds in trained.items()

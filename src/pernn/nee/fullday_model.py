@@ -27,7 +27,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -80,19 +80,24 @@ class FullDayNet:
     net: NeuralModelConfig
     schedule: str
     description: str = ""
+    # drivers: a static model of the drivers (trained on every row of the training years);
+    # gap: gap-conditioned (pernn.nee.fullday_gap), the drivers plus the daytime physics
+    # refitted outside the gap, trained on simulated gaps in the training years
+    inputs: Literal["drivers", "gap"] = "drivers"
 
 
-def window_labels(
-    table: pd.DataFrame, windows: pd.DataFrame, max_days: float
-) -> dict[str, NDArray[np.float64]]:
+def nearest_window(
+    table: pd.DataFrame, windows: pd.DataFrame
+) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
     """Per row of ``table`` (the partitioned table, on its blocks' record grid), the parameters
-    of the nearest good window (status ok, the main VPD fit set) of the row's block."""
+    of the nearest good window (status ok, the main VPD fit set) of the row's block and the
+    distance to that window's centre in days (NaN in a block without a good window)."""
     ts = table[schema.TIMESTAMP_START]
     years = ts.dt.year.to_numpy()
     step = pd.Timedelta(minutes=schema.STEP_MINUTES)
     out = {name: np.full(len(table), np.nan) for name in LABELS}
+    distance = np.full(len(table), np.nan)
     good = windows[(windows["status"] == daytime.OK) & (windows["fit_set"] == daytime.FIT_VPD)]
-    max_rows = max_days * pd.Timedelta(days=1) / step
     for year in np.unique(years):
         rows = np.flatnonzero(years == year)
         w = good[good["block"].astype(str) == str(year)]
@@ -103,19 +108,71 @@ def window_labels(
         pos = ((ts.iloc[rows] - midnight) / step).to_numpy(dtype=np.float64)
         centres = w["row_centre"].to_numpy(dtype=np.float64)
         nearest = np.abs(pos[:, None] - centres[None, :]).argmin(axis=1)
-        near = np.abs(pos - centres[nearest]) <= max_rows
+        distance[rows] = np.abs(pos - centres[nearest])
         for name, col in LABELS.items():
-            v = w[col].to_numpy(dtype=np.float64)[nearest]
-            out[name][rows[near]] = v[near]
-    return out
+            out[name][rows] = w[col].to_numpy(dtype=np.float64)[nearest]
+    return out, distance / (pd.Timedelta(days=1) / step)
+
+
+def interpolated_window(
+    table: pd.DataFrame, windows: pd.DataFrame
+) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
+    """Per row of ``table``, the parameters of the two neighbouring fitted windows (converged,
+    a fallback's parameters included, the main VPD fit set) weighted by the row's distance to
+    each window's mean valid record, as the partitioning weights their predictions
+    (``_interpolate``; before the first and after the last window that window alone), and the
+    distance in days to the nearer of the two (NaN in a block without a good window). The
+    parameters a gap's physics alone effectively uses."""
+    ts = table[schema.TIMESTAMP_START]
+    years = ts.dt.year.to_numpy()
+    step = pd.Timedelta(minutes=schema.STEP_MINUTES)
+    out = {name: np.full(len(table), np.nan) for name in LABELS}
+    distance = np.full(len(table), np.nan)
+    good = windows[
+        windows["converged"].astype(bool)
+        & (windows["fit_set"] == daytime.FIT_VPD)
+        & windows["row_mean"].notna()
+    ]
+    for year in np.unique(years):
+        rows = np.flatnonzero(years == year)
+        w = good[good["block"].astype(str) == str(year)].drop_duplicates("row_mean")
+        if w.empty:
+            continue
+        w = w.sort_values("row_mean", kind="stable")
+        midnight = ts.iloc[rows[0]].normalize()
+        pos = ((ts.iloc[rows] - midnight) / step).to_numpy(dtype=np.float64)
+        anchor = w["row_mean"].to_numpy(dtype=np.float64)
+        after = np.clip(np.searchsorted(anchor, pos, side="left"), 0, anchor.size - 1)
+        before = np.clip(np.searchsorted(anchor, pos, side="right") - 1, 0, anchor.size - 1)
+        span = anchor[after] - anchor[before]
+        w_after = np.where(span > 0, (pos - anchor[before]) / np.where(span > 0, span, 1.0), 0.5)
+        for name, col in LABELS.items():
+            v = w[col].to_numpy(dtype=np.float64)
+            out[name][rows] = (1.0 - w_after) * v[before] + w_after * v[after]
+        distance[rows] = np.minimum(np.abs(pos - anchor[before]), np.abs(pos - anchor[after]))
+    return out, distance / (pd.Timedelta(days=1) / step)
+
+
+def window_labels(
+    table: pd.DataFrame, windows: pd.DataFrame, max_days: float
+) -> dict[str, NDArray[np.float64]]:
+    """The Phase I labels: :func:`nearest_window`'s parameters where that window's centre is
+    within ``max_days`` of the row (NaN farther)."""
+    params, distance = nearest_window(table, windows)
+    far = ~(distance <= max_days)
+    for v in params.values():
+        v[far] = np.nan
+    return params
 
 
 @dataclass
 class FullDayData:
-    """Model tensors of the whole table (every row) and the rows of each split."""
+    """Model tensors (every row of the table, or the rows of simulated gaps), each row's split,
+    and the raw batch keys the model may read besides ``x`` (physics and head priors)."""
 
     tensors: dict[str, torch.Tensor]
     split: NDArray[np.object_]
+    context: tuple[str, ...] = CONTEXT
 
     def rows(self, name: str, targets: bool = True) -> dict[str, torch.Tensor]:
         mask = self.split == name
@@ -185,12 +242,14 @@ def _stats(t: torch.Tensor) -> Stats:
     return Stats(tuple(mean), tuple(std))
 
 
-def problem_spec(train: Mapping[str, torch.Tensor]) -> ProblemSpec:
+def problem_spec(
+    train: Mapping[str, torch.Tensor], context: tuple[str, ...] = CONTEXT
+) -> ProblemSpec:
     return ProblemSpec(
         inputs={"x": _stats(train["x"])},
         variables={k: _stats(train[k]) for k in (OUTPUT, *LABELS)},
         output=OUTPUT,
-        context=CONTEXT,
+        context=context,
     )
 
 
@@ -222,7 +281,7 @@ def train_net(
             f"({len(val[OUTPUT])}) rows",
             column=schema.NEE,
         )
-    problem = problem_spec(train)
+    problem = problem_spec(train, data.context)
     target_std = {k: s.std[0] for k, s in problem.variables.items()}
     if entry.schedule not in settings.schedules:
         raise ConfigError(

@@ -97,6 +97,16 @@ def test_fills_see_no_nee_inside_their_gap_and_every_filler_is_scored_on_the_sam
         inside = np.isfinite(a)
         assert inside.sum() > 0
         np.testing.assert_array_equal(a, b)
+    # nor do the gap-conditioned networks' inputs (the refit's parameters and distances)
+    ctx = fd.lasslop_context(clean, drivers, indexed, DaytimeConfig())
+    ctx_p = fd.lasslop_context(poisoned, poisoned_drivers, indexed, DaytimeConfig())
+    for name in ctx.params:
+        np.testing.assert_array_equal(ctx.params[name], ctx_p.params[name])
+    np.testing.assert_array_equal(ctx.distance_days, ctx_p.distance_days)
+    rows = np.concatenate([np.arange(g.a, g.b) for g in indexed])
+    assert np.isfinite(ctx.params["alpha"][rows]).all()
+    assert np.isfinite(ctx.distance_days[rows]).all()  # (a 4-day window around a 1-day gap
+    # still has three days of data: it may be good and centred inside the gap)
     # and the scores do see it: the observed values moved, the errors grew
     worse = fd.evaluate_fullday(poisoned, gaps, fd.FullDayConfig(), DaytimeConfig())
     assert (worse["mae"].to_numpy() > scores["mae"].to_numpy() + 40).all()
@@ -180,24 +190,58 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     )
     section = params["nee_fullday"]
     train = section["train"]
-    train.update(models=["pernn_day", "fcnn_day"], seeds=[0], max_epochs=2)
+    train.update(models=["pernn_day", "fcnn_day", "pernn_gap"], seeds=[0], max_epochs=2)
     for entry in section["nets"].values():
         entry["net"]["encoder"]["hidden"] = [8]
+    # the gap-conditioned network's simulated gaps: one-day gaps fit in the short splits
+    params["nee_gaps"].update(lengths_days={"1d": 1}, counts={"1d": 2})
+    section["gap_training"] = {"replicates": 1, "seed": 3}
     inp = io.write_parquet(clean, tmp_path / "clean.parquet")
     gaps = io.write_parquet(_gaps(clean, days=(11,)), tmp_path / "gaps.parquet")
     out = [tmp_path / "scores.csv", tmp_path / "fullday.json", tmp_path / "fullday.md"]
     result = fd.run_fullday(params, inp, gaps, *out, models_root=tmp_path / "models")
     scores = pd.read_csv(out[0])
-    assert set(scores["filler"]) == {"mds", "lasslop", "pernn_day", "fcnn_day"}
+    assert set(scores["filler"]) == {"mds", "lasslop", "pernn_day", "fcnn_day", "pernn_gap"}
     for _, grp in scores.groupby("period"):
         assert grp["n_scored"].nunique() == 1
-    assert set(result["networks"]) == {"pernn_day", "fcnn_day"}
+    assert set(result["networks"]) == {"pernn_day", "fcnn_day", "pernn_gap"}
     model, info = load_model(tmp_path / "models" / "pernn_day" / "seed_0" / "model.pt")
     assert info["meta"]["study"] == "fullday" and model.physics is not None
     assert type(model.physics).__name__ == "LasslopNEE"
+    # the gap-conditioned PERNN: drivers + the refit outside the gap, relative heads
+    from pernn.nee.fullday_gap import GAP_INPUTS, PRIORS
+
+    gap_model, _ = load_model(tmp_path / "models" / "pernn_gap" / "seed_0" / "model.pt")
+    assert gap_model.normalizers["x"].mean.numel() == len(GAP_INPUTS)
+    assert gap_model.heads["light"].priors == PRIORS  # every parameter relative to its prior
+    gap_rows = result["networks"]["pernn_gap"]["0"]["n_rows"]
+    assert 0 < gap_rows["train"] <= 2 * 48 and 0 < gap_rows["val"] <= 2 * 48
     client = mlflow.MlflowClient(tracking_uri=params["tracking"]["uri"])
     exp = client.get_experiment_by_name("nee")
     runs = client.search_runs([exp.experiment_id], "tags.study = 'fullday'")
     assert {r.data.tags.get("model") for r in runs} >= {"pernn_day", "fcnn_day"}
     assert "| pernn_day |" in out[2].read_text()
     assert yaml.safe_load(yaml.safe_dump(result["config"]))  # plain data
+
+
+def test_the_physics_priors_interpolate_the_neighbouring_windows_as_the_fill_does():
+    """interpolated_window: between two fitted windows' mean records the parameters move
+    linearly (the weights the partitioning gives their predictions); before the first and after
+    the last window that window alone; distance to the nearer window in days."""
+    from pernn.nee.fullday_model import LABELS, interpolated_window
+
+    ts = pd.date_range("2016-01-01", periods=10 * 48, freq="30min")
+    table = pd.DataFrame({schema.TIMESTAMP_START: ts})
+    base = {"block": "2016", "fit_set": "vpd", "converged": True, "status": "ok"}
+    windows = pd.DataFrame(
+        [
+            {**base, "row_mean": 96.0, **dict.fromkeys(LABELS.values(), 1.0)},
+            {**base, "row_mean": 288.0, **dict.fromkeys(LABELS.values(), 3.0)},
+            {**base, "row_mean": 400.0, "converged": False} | dict.fromkeys(LABELS.values(), 99.0),
+        ]
+    )
+    params, days = interpolated_window(table, windows)
+    assert params["alpha"][0] == 1.0 and params["alpha"][96] == 1.0
+    assert params["alpha"][192] == pytest.approx(2.0)  # halfway
+    assert params["e0"][479] == 3.0  # after the last fitted window (the unconverged ignored)
+    assert days[192] == pytest.approx(2.0) and days[96] == 0.0
