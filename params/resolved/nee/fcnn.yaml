@@ -66,9 +66,4 @@ features:
 - hour_cos
 - doy_sin
 - doy_cos
-physics:
-  lloyd_taylor:
-    kind: lloyd_taylor
-    t_ref_k: 288.15
-    t0_k: 227.13
-    authors_compat: false
+physics: {}

@@ -148,8 +148,19 @@ def resolved(params: Mapping[str, Any], model: str) -> dict[str, Any]:
         model,
         TrainNeeConfig.NOT_TUNABLE,
         features=list(data_cfg.resolve(entry.features)),
-        physics=dict(params.get("physics") or {}) if isinstance(entry, NeuralEntry) else {},
+        physics=model_physics(params, entry),
     )
+
+
+def model_physics(params: Mapping[str, Any], entry: ModelEntry) -> dict[str, Any]:
+    """The entries of the ``physics`` section that ``entry``'s network builds (its block only,
+    so that adding a block for another study changes no model's configuration; a tree: none).
+    A block the section lacks: the whole section, for build_model's error to list it."""
+    if not isinstance(entry, NeuralEntry) or entry.net.physics is None:
+        return {}
+    section = dict(params.get("physics") or {})
+    name = entry.net.physics
+    return {name: section[name]} if name in section else section
 
 
 def load(name: str, cls: type[Any], params: Mapping[str, Any] | None = None) -> Any:

@@ -48,7 +48,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from pernn import io, schema
-from pernn.config import get_section, load_params, to_dict
+from pernn.config import load_params, to_dict
 from pernn.errors import ConfigError, DataError
 from pernn.nee import config as nc
 from pernn.nee import evaluate as ev
@@ -255,7 +255,7 @@ def run_train_record(
     record = whole_record(data_cfg, features)
     gaps = io.read_parquet(gaps_path)
     fold_of = assign_folds(gaps, cfg.folds)
-    physics = get_section(params, "physics") if "physics" in params else {}
+    physics = nc.model_physics(params, entry)
     tracker = tracker_for(params)
     base_ctx = run_context(data_cfg, config_info, f"train_nee_record@{model}")
     name = filler(model)

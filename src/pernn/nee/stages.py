@@ -14,7 +14,7 @@ from typing import Any
 import pandas as pd
 
 from pernn import io, schema
-from pernn.config import flatten, from_dict, get_section, load_params, to_dict
+from pernn.config import flatten, from_dict, load_params, to_dict
 from pernn.errors import ConfigError, DataError
 from pernn.nee import config as nc
 from pernn.nee import evaluate as ev
@@ -144,7 +144,7 @@ def run_train(
     seeds = list(train_cfg.seeds if seeds is None else seeds)
     features = data_cfg.resolve(entry.features)
     splits = load_splits(data_cfg, ("train", "val"), features)
-    physics = get_section(params, "physics") if "physics" in params else {}
+    physics = nc.model_physics(params, entry)
     ctx = run_context(data_cfg, config_info, f"train_nee@{model}")
     tracker = tracker_for(params)
 

@@ -15,7 +15,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pernn.config import get_section
 from pernn.nee import config as nc
 from pernn.nee.data import NeeSplit, load_splits
 from pernn.nee.stages import data_version
@@ -74,7 +73,7 @@ class NeeCaseStudy(CaseStudy):
         if isinstance(entry, nc.NeuralEntry):
             last = train_cfg.train_config(entry.schedule).phases[-1].name
             callbacks.append(self.pruning_callback(ctx, last))
-        physics = get_section(self.params, "physics") if "physics" in self.params else {}
+        physics = nc.model_physics(self.params, entry)
         with tempfile.TemporaryDirectory(prefix="pernn-trial-") as tmp:
             summary = train_seed(
                 model,

@@ -88,6 +88,23 @@ def test_the_committed_resolved_files_match_params():
             runs.check_resolved(path, module.resolved(params, m))
 
 
+def test_a_physics_block_for_another_study_changes_no_models_configuration():
+    """A model's resolved file (its stages' dependency) holds the physics block it builds,
+    not the whole section: adding a block (the full-day study's lasslop did) retrains
+    nothing."""
+    params = load_params(PROJECT_ROOT / "params.yaml")
+    models = params["train_nee"]["models"]
+    before = {m: nc.resolved(params, m) for m in models}
+    more = copy.deepcopy(params)
+    more["physics"]["another"] = {"kind": "lloyd_taylor", "t_ref_k": 290.0, "t0_k": 227.13}
+    assert {m: nc.resolved(more, m) for m in models} == before
+    assert before["pernn"]["physics"] == {"lloyd_taylor": params["physics"]["lloyd_taylor"]}
+    assert before["fcnn"]["physics"] == {} and before["rf"]["physics"] == {}
+    # and what the block's constants say still reaches the model that builds it
+    more["physics"]["lloyd_taylor"] = {**params["physics"]["lloyd_taylor"], "t_ref_k": 290.0}
+    assert nc.resolved(more, "pernn") != before["pernn"]
+
+
 def test_run_context_tags_and_group():
     ctx = runs.RunContext("nee", "abc", "c0ffee", tuned=True, extra_tags={"tune_trial": "3"})
     tags = ctx.tags()
