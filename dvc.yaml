@@ -134,6 +134,24 @@ stages:
         - reports/flux/${key}/partition_day.json:
             cache: false
 
+  report_partition:               # the daytime partitioning against its references
+    cmd: >-
+      ${python} pipelines/report_partition.py --references references/flux
+      --day-report reports/flux/US-Tw3/partition_day.json
+      --day-report reports/flux/FR-Hes/partition_day.json
+      --out reports/partitioning.md
+    deps:
+      - pipelines/report_partition.py
+      - src/pernn/flux/partition_report.py
+      - references/flux
+      - reports/flux/US-Tw3/partition_day.json   # one per site of flux_sites (checked)
+      - reports/flux/FR-Hes/partition_day.json
+    params:
+      - flux_sites
+    outs:
+      - reports/partitioning.md:
+          cache: false
+
   targets_flux:
     foreach: ${flux_sites}
     do:

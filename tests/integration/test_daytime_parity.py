@@ -26,23 +26,22 @@ from tests.integration.reference_prep import prepared_us_tw3
 
 from pernn import schema
 from pernn.baselines.mds import mds_fill_all, mds_fill_missing
+from pernn.config import PROJECT_ROOT
 from pernn.flux import daytime as dt
+from pernn.flux.partition_report import REFERENCE_COLUMNS, REFERENCE_FILE, read_reference
 from pernn.flux.readers import site_meta_from_attrs
 
 pytestmark = pytest.mark.slow
 
 GC_PER_HALFHOUR = 1800.0 * 12.011e-6  # (µmol m-2 s-1) -> g C m-2 per half hour
 
-# year: GPP_DT sum, Reco_DT sum (g C m-2), windows, median alpha, beta, k, R_ref, E0 (day)
-# REddyProc 1.3.3 sGLFluxPartition: ../shared/notes/flux-data.md, section "Reference daytime
-# partitioning of US-Tw3", columns GPP_DT sum, Reco_DT sum, windows and the window medians
+# year: GPP_DT sum, Reco_DT sum (g C m-2), windows, median alpha, beta, k, R_ref, E0 (day):
+# REddyProc 1.3.3 sGLFluxPartition, references/flux/US-Tw3/reddyproc_daytime.csv (from
+# ../shared/notes/flux-data.md, section "Reference daytime partitioning of US-Tw3"; the file
+# reports/partitioning.md compares against)
+_REF = read_reference(PROJECT_ROOT / "references" / "flux" / "US-Tw3" / REFERENCE_FILE)
 REDDYPROC = {
-    2013: (1616, 1371, 93, 0.0724, 34.7, 0.0116, 6.32, 113.0),
-    2014: (2428, 2022, 143, 0.0727, 35.2, 0.0129, 4.93, 126.8),
-    2015: (2485, 1955, 157, 0.0838, 29.7, 0.0158, 5.10, 137.7),
-    2016: (2247, 1976, 154, 0.0804, 28.3, 0.0199, 4.59, 151.4),
-    2017: (1873, 1685, 156, 0.0708, 18.9, 0.0154, 4.08, 154.6),
-    2018: (978, 839, 64, 0.0853, 26.2, 0.0311, 5.02, 112.1),
+    int(year): tuple(float(r[c]) for c in REFERENCE_COLUMNS[1:]) for year, r in _REF.iterrows()
 }
 
 # Measured with the defaults and the MDS NEE_fsd (this code): GPP_DT / Reco_DT sums
