@@ -891,6 +891,39 @@ stages:
       - metrics/nee/fullday.json:
           cache: false
 
+  annual_nee:                     # annual sums of the test years: MDS, daytime partitioning, networks
+    cmd: >-
+      ${python} pipelines/annual_nee.py --clean data/interim/flux/${nee_data.site}/clean.parquet
+      --models models/nee_fullday --out results/nee_fullday/annual.csv
+      --metrics metrics/nee/annual.json --report reports/annual.md
+    deps:
+      - pipelines/annual_nee.py
+      - src/pernn/nee/annual.py
+      - src/pernn/nee/fullday.py
+      - src/pernn/nee/fullday_model.py
+      - src/pernn/nee/fullday_gap.py
+      - src/pernn/nee/gapfill.py      # random_sum_sd (REddyProc's aggUncertainty)
+      - src/pernn/flux/daytime.py
+      - src/pernn/flux/solar.py
+      - src/pernn/flux/features.py
+      - src/pernn/baselines/mds.py
+      - src/pernn/nn
+      - data/interim/flux/${nee_data.site}/clean.parquet
+      - models/nee_fullday
+    params:
+      - nee_data.site
+      - nee_annual
+      - nee_fullday
+      - partition_day_flux
+      - flux_sites.${nee_data.site}.split
+    outs:
+      - results/nee_fullday/annual.csv
+      - reports/annual.md:
+          cache: false
+    metrics:
+      - metrics/nee/annual.json:
+          cache: false
+
   report_nee:
     cmd: >-
       ${python} pipelines/report_nee.py --metrics metrics/nee --results results/nee

@@ -577,6 +577,9 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
             e0: 0.1
           early_stopping: {monitor: val/nee_mae, patience: 10}
 
+nee_annual:                       # annual NEE, GPP, Reco of the full-day fillers (docs/nee.md)
+  splits: [test]                  # years wholly in these splits (the networks never saw them)
+
 report_nee:
   gap_model: pernn_met            # the physics-encoded gap-filler the findings judge
   trace_models: [pernn_met, pinn_met, fcnn_met, rf_drivers_met]   # in the gap-fill trace figures

@@ -497,6 +497,33 @@ def report_markdown(summary: pd.DataFrame, meta: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def full_day_data(
+    params: Mapping[str, Any],
+    cfg: FullDayConfig,
+    clean: pd.DataFrame,
+    drivers: pd.DataFrame,
+    day_cfg: daytime.DaytimeConfig,
+) -> tuple[daytime.DaytimeResult, FullDayData]:
+    """The daytime partitioning of the whole record with its data (per calendar year, so a
+    training year's labels depend on that year alone) and the networks' tensors at every row:
+    drivers, the site's temporal split, Phase I labels from the nearest window."""
+    from pernn.config import get_section
+    from pernn.flux.config import SplitDatesConfig
+    from pernn.nee import fullday_model as fm
+
+    site = site_meta_from_attrs(clean.attrs, "<clean table>")
+    split_cfg: SplitDatesConfig = from_dict(
+        SplitDatesConfig,
+        dict(get_section(params, f"flux_sites.{site.site_id}.split")),
+        where=f"params.yaml:flux_sites.{site.site_id}.split",
+    )
+    prepared = drivers.copy()
+    prepared[daytime.NEE_SD] = daytime.nee_uncertainty(clean)
+    part = daytime.partition_daytime(prepared, site, day_cfg, source="<clean table>")
+    labels = fm.window_labels(part.table, part.windows, cfg.label_max_days)
+    return part, fm.build_data(clean, drivers, split_cfg, labels, day_cfg.use_solar_time)
+
+
 @dataclass
 class TrainedNetworks:
     """What :func:`train_networks` returns: the static networks' NEE at every row
@@ -527,7 +554,6 @@ def train_networks(
     import os
 
     from pernn.config import get_section
-    from pernn.flux.config import SplitDatesConfig
     from pernn.nee import fullday_model as fm
     from pernn.nee.stages import EXPERIMENT, tracker_for
     from pernn.nn.checkpoint import save_model
@@ -538,18 +564,7 @@ def train_networks(
     if cfg.train is None or not cfg.networks:
         return TrainedNetworks()
     site = site_meta_from_attrs(clean.attrs, "<clean table>")
-    split_cfg: SplitDatesConfig = from_dict(
-        SplitDatesConfig,
-        dict(get_section(params, f"flux_sites.{site.site_id}.split")),
-        where=f"params.yaml:flux_sites.{site.site_id}.split",
-    )
-    # Phase I labels: the daytime partitioning of the whole record (per calendar year, so a
-    # training year's labels depend on that year alone; the test years are never trained on)
-    prepared = drivers.copy()
-    prepared[daytime.NEE_SD] = daytime.nee_uncertainty(clean)
-    part = daytime.partition_daytime(prepared, site, day_cfg, source="<clean table>")
-    labels = fm.window_labels(part.table, part.windows, cfg.label_max_days)
-    data = fm.build_data(clean, drivers, split_cfg, labels, day_cfg.use_solar_time)
+    _, data = full_day_data(params, cfg, clean, drivers, day_cfg)
     gap_data = _gap_data(params, cfg, clean, drivers, day_cfg, data) if cfg.gap_networks else None
     physics = dict(get_section(params, "physics")) if "physics" in params else {}
     tracker = tracker_for(params)

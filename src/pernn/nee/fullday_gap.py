@@ -150,6 +150,29 @@ def build_gap_data(
     )
 
 
+def predict_rows(
+    net: fm.TrainedDayNet | torch.nn.Module,
+    base: fm.FullDayData,
+    ctx: LasslopContext,
+    rows: NDArray[np.int64],
+) -> dict[str, NDArray[np.float64]]:
+    """A gap-conditioned network's outputs (NEE, the heads' parameters, the physics' NEE) at
+    ``rows`` of ``base``, from the refit ``ctx``: arrays of ``len(rows)``, NaN where the refit
+    has no window."""
+    model = net.model if isinstance(net, fm.TrainedDayNet) else net
+    x_drivers = base.tensors["x"].numpy().astype(np.float64)
+    feats = gap_features(x_drivers, ctx, rows)
+    ok = np.isfinite(feats).all(axis=1)
+    out: dict[str, NDArray[np.float64]] = {}
+    if ok.any():
+        pred = predict(model, _tensors(base, rows[ok], feats[ok], targets=False))
+        for key, v in pred.items():
+            if v.ndim == 2 and v.shape[1] == 1:
+                out[key] = np.full(len(rows), np.nan)
+                out[key][ok] = v.numpy().ravel().astype(np.float64)
+    return out
+
+
 def predict_gaps(
     net: fm.TrainedDayNet,
     base: fm.FullDayData,
@@ -158,14 +181,11 @@ def predict_gaps(
 ) -> NDArray[np.float64]:
     """A gap-conditioned network's NEE at every row of ``gaps`` (NaN elsewhere and where the
     refit ``ctx`` of these gaps has no window)."""
-    x_drivers = base.tensors["x"].numpy().astype(np.float64)
     rows = gap_rows(gaps)
-    feats = gap_features(x_drivers, ctx, rows)
-    ok = np.isfinite(feats).all(axis=1)
     out = np.full(base.tensors["x"].shape[0], np.nan)
-    if ok.any():
-        pred = predict(net.model, _tensors(base, rows[ok], feats[ok], targets=False))
-        out[rows[ok]] = pred[fm.OUTPUT].numpy().ravel().astype(np.float64)
+    pred = predict_rows(net, base, ctx, rows)
+    if fm.OUTPUT in pred:
+        out[rows] = pred[fm.OUTPUT]
     return out
 
 
