@@ -511,7 +511,7 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
       schedule: gap
       inputs: gap
       description: pernn_gap without the residual block
-      net:
+      net: &penn_gap_net
         encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
         heads:
           light:
@@ -522,6 +522,11 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
         physics: lasslop
         physics_mode: forward
         residual: null
+    penn_gap_warm:
+      schedule: gap_warm
+      inputs: gap
+      description: penn_gap with Phase I on the windows fitted with the gap's data first
+      net: *penn_gap_net
     fcnn_gap:
       schedule: fcnn
       inputs: gap
@@ -535,7 +540,7 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
     replicates: 2                 # placements per length in the train years and in the validation year
     seed: 1000                    # other placements than gaps_nee's
   train:                          # the core TrainSettings (null: MDS and lasslop only)
-    models: [pernn_day, penn_day, fcnn_day, pernn_gap, penn_gap, fcnn_gap]
+    models: [pernn_day, penn_day, fcnn_day, pernn_gap, penn_gap, penn_gap_warm, fcnn_gap]
     seeds: [0, 1]
     batch_size: 512
     lr: 0.001
@@ -560,7 +565,8 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
           losses: {nee: 1.0}
           early_stopping: {monitor: val/nee_mae, patience: 10}
       gap:                        # the gap-conditioned PERNN/PENN: the relative heads start at the
-        - name: end_to_end        # physics' parameters outside the gap (their warm start), one phase:
+        - &gap_end_to_end
+          name: end_to_end        # physics' parameters outside the gap (their warm start), one phase:
           epochs: 100             # measured NEE, the parameters kept near that estimate (prior terms)
           trainable: [all]        # and, weakly, near the windows fitted with the gap's data (labels)
           losses:
@@ -576,6 +582,13 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
             rb: 0.1
             e0: 0.1
           early_stopping: {monitor: val/nee_mae, patience: 10}
+      gap_warm:                   # penn_gap_warm: Phase I on the windows fitted with the gap's data
+        - name: warm_start        # (as the static networks have it), then gap's phase; the choice
+          epochs: 30              # between gap and gap_warm is made on the validation gaps
+          trainable: [encoder, heads]
+          losses: {alpha: 1.0, beta0: 1.0, k: 1.0, rb: 1.0, e0: 1.0}
+          early_stopping: {monitor: val/loss, patience: 5}
+        - *gap_end_to_end
 
 nee_annual:                       # annual NEE, GPP, Reco of the full-day fillers (docs/nee.md)
   splits: [test]                  # years wholly in these splits (the networks never saw them)
