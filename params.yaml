@@ -479,6 +479,26 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
         physics: lasslop
         physics_mode: forward
         residual: null
+    pernn_noskip_day:
+      schedule: physics_encoded
+      description: pernn_day with conventional layers (no skip connection, no batch norm)
+      net:
+        encoder: {hidden: [64, 64], layer: plain, norm: false, activation: leaky_relu}
+        heads:
+          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: plain, norm: false}, transform: softplus}
+        physics: lasslop
+        physics_mode: forward
+        residual: {block: {hidden: [32], layer: plain, norm: false}, source: latent}
+    pinn_day:
+      schedule: pinn
+      description: pernn_day's trunk and heads; the Lasslop NEE only in the loss, a direct head predicts NEE
+      net:
+        encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
+        heads:
+          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: softplus}
+        physics: lasslop
+        physics_mode: loss_only
+        direct: {outputs: [nee], block: {hidden: [32], layer: skip}}
     fcnn_day:
       schedule: fcnn
       description: the same trunk with a direct NEE head, no physics
@@ -540,7 +560,7 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
     replicates: 2                 # placements per length in the train years and in the validation year
     seed: 1000                    # other placements than gaps_nee's
   train:                          # the core TrainSettings (null: MDS and lasslop only)
-    models: [pernn_day, penn_day, fcnn_day, pernn_gap, penn_gap, penn_gap_warm, fcnn_gap]
+    models: [pernn_day, pernn_noskip_day, penn_day, pinn_day, fcnn_day, pernn_gap, penn_gap, penn_gap_warm, fcnn_gap]
     seeds: [0, 1]
     batch_size: 512
     lr: 0.001
@@ -557,6 +577,24 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
           epochs: 100
           trainable: [all]
           losses: {nee: 1.0, alpha: 0.1, beta0: 0.1, k: 0.1, rb: 0.1, e0: 0.1}
+          early_stopping: {monitor: val/nee_mae, patience: 10}
+      pinn:                       # pinn_day: Phase I as physics_encoded, then the direct NEE head
+        - name: warm_start        # fitted with the Lasslop NEE of its parameters as a soft constraint
+          epochs: 30
+          trainable: [encoder, heads]
+          losses: {alpha: 1.0, beta0: 1.0, k: 1.0, rb: 1.0, e0: 1.0}
+          early_stopping: {monitor: val/loss, patience: 5}
+        - name: end_to_end
+          epochs: 100
+          trainable: [all]
+          losses:
+            nee: 1.0
+            alpha: 0.1
+            beta0: 0.1
+            k: 0.1
+            rb: 0.1
+            e0: 0.1
+            physics: {weight: 1.0, pred: nee, target: "out:nee_physics"}
           early_stopping: {monitor: val/nee_mae, patience: 10}
       fcnn:
         - name: fit

@@ -190,7 +190,9 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     )
     section = params["nee_fullday"]
     train = section["train"]
-    train.update(models=["pernn_day", "fcnn_day", "pernn_gap"], seeds=[0], max_epochs=2)
+    train.update(
+        models=["pernn_day", "pinn_day", "fcnn_day", "pernn_gap"], seeds=[0], max_epochs=2
+    )
     for entry in section["nets"].values():
         entry["net"]["encoder"]["hidden"] = [8]
     # the gap-conditioned network's simulated gaps: one-day gaps fit in the short splits
@@ -201,13 +203,22 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     out = [tmp_path / "scores.csv", tmp_path / "fullday.json", tmp_path / "fullday.md"]
     result = fd.run_fullday(params, inp, gaps, *out, models_root=tmp_path / "models")
     scores = pd.read_csv(out[0])
-    assert set(scores["filler"]) == {"mds", "lasslop", "pernn_day", "fcnn_day", "pernn_gap"}
+    assert set(scores["filler"]) == {
+        "mds",
+        "lasslop",
+        "pernn_day",
+        "pinn_day",
+        "fcnn_day",
+        "pernn_gap",
+    }
     for _, grp in scores.groupby("period"):
         assert grp["n_scored"].nunique() == 1
-    assert set(result["networks"]) == {"pernn_day", "fcnn_day", "pernn_gap"}
+    assert set(result["networks"]) == {"pernn_day", "pinn_day", "fcnn_day", "pernn_gap"}
     model, info = load_model(tmp_path / "models" / "pernn_day" / "seed_0" / "model.pt")
     assert info["meta"]["study"] == "fullday" and model.physics is not None
     assert type(model.physics).__name__ == "LasslopNEE"
+    pinn, _ = load_model(tmp_path / "models" / "pinn_day" / "seed_0" / "model.pt")
+    assert pinn.physics_mode == "loss_only" and pinn.direct is not None  # physics in the loss
     # the gap-conditioned PERNN: drivers + the refit outside the gap, relative heads
     from pernn.nee.fullday_gap import GAP_INPUTS, PRIORS
 
