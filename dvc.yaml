@@ -863,6 +863,8 @@ stages:
       - src/pernn/nee/fullday.py
       - src/pernn/nee/fullday_model.py
       - src/pernn/nee/fullday_gap.py
+      - src/pernn/nee/fullday_trees.py
+      - src/pernn/baselines/trees.py
       - src/pernn/nee/gaps.py
       - src/pernn/nee/stages.py
       - src/pernn/flux/daytime.py
@@ -902,6 +904,8 @@ stages:
       - src/pernn/nee/fullday.py
       - src/pernn/nee/fullday_model.py
       - src/pernn/nee/fullday_gap.py
+      - src/pernn/nee/fullday_trees.py
+      - src/pernn/baselines/trees.py
       - src/pernn/nee/gapfill.py      # random_sum_sd (REddyProc's aggUncertainty)
       - src/pernn/flux/daytime.py
       - src/pernn/flux/solar.py

@@ -556,11 +556,27 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
         heads: {}
         physics: null
         direct: {outputs: [nee], block: {hidden: [32], layer: skip}}
+  trees:                          # tree rivals on the same rows and inputs (fullday_trees.py)
+    rf_day:
+      kind: random_forest
+      inputs: drivers
+      description: RandomForest on the static networks' drivers
+      params: {n_estimators: 200, min_samples_leaf: 5, max_features: 0.5}
+    xgb_day:
+      kind: xgboost
+      inputs: drivers
+      description: XGBoost on the static networks' drivers (early stopping on the validation year)
+    xgb_gap:
+      kind: xgboost
+      inputs: gap
+      description: XGBoost on the gap-conditioned networks' inputs and simulated gaps
   gap_training:                   # the gap-conditioned networks' simulated gaps (nee_gaps' lengths, counts)
     replicates: 2                 # placements per length in the train years and in the validation year
     seed: 1000                    # other placements than gaps_nee's
   train:                          # the core TrainSettings (null: MDS and lasslop only)
-    models: [pernn_day, pernn_noskip_day, penn_day, pinn_day, fcnn_day, pernn_gap, penn_gap, penn_gap_warm, fcnn_gap]
+    models:                       # networks (nets) and trees, each for every seed
+      [pernn_day, pernn_noskip_day, penn_day, pinn_day, fcnn_day, rf_day, xgb_day,
+       pernn_gap, penn_gap, penn_gap_warm, fcnn_gap, xgb_gap]
     seeds: [0, 1]
     batch_size: 512
     lr: 0.001

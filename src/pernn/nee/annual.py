@@ -14,7 +14,7 @@ the QC/u* rejections) is filled by each filler, then summed (g C m-2; µmol m-2 
 - ``lasslop``: the daytime partitioning of the record (Lasslop et al. 2010; the standard
   daytime method): gaps filled with ``RECO_DT - GPP_DT``; GPP and Reco its GPP_DT and RECO_DT
   sums. No uncertainty (REddyProc's bootstrap of the window fits is not implemented here).
-- each network of ``nee_fullday.train.models`` (``models/nee_fullday/<name>/seed_<k>/``),
+- each network and tree of ``nee_fullday.train.models`` (``models/nee_fullday/<name>/seed_<k>/``),
   per seed and as the mean ± sd over its seeds (the spread of training randomness only: a
   lower bound of the model's uncertainty). Gap-conditioned networks read the partitioning of
   the record as they read the refit in a test gap (at a real gap its NEE is missing anyway).
@@ -159,30 +159,31 @@ class LoadedNet:
 def load_networks(
     models_root: Path, names: Sequence[str], inputs: Mapping[str, str]
 ) -> list[LoadedNet]:
-    """Every ``models_root/<name>/seed_<k>/model.pt`` of ``names`` (a network without a saved
-    seed is an error naming the folder)."""
+    """Every ``models_root/<name>/seed_<k>/model.pt`` (a network) or ``model.joblib`` (a tree)
+    of ``names`` (a filler without a saved seed is an error naming the folder)."""
+    from pernn.baselines.trees import TreeRegressor
     from pernn.nn.checkpoint import load_model
 
     out = []
     for name in names:
+        folder = Path(models_root) / name
         files = sorted(
-            (Path(models_root) / name).glob("seed_*/model.pt"),
+            [*folder.glob("seed_*/model.pt"), *folder.glob("seed_*/model.joblib")],
             key=lambda p: int(p.parent.name.removeprefix("seed_")),
         )
         if not files:
             raise DataError(
-                Path(models_root) / name,
+                folder,
                 "no trained seed",
-                expected=f"{name}/seed_<k>/model.pt (stage fullday_nee)",
+                expected=f"{name}/seed_<k>/model.pt or model.joblib (stage fullday_nee)",
             )
         for f in files:
             try:
-                model, _ = load_model(f)
-            except (OSError, ValueError, RuntimeError, KeyError) as exc:
-                raise DataError(f, f"not a loadable pernn model: {exc}") from None
-            out.append(
-                LoadedNet(name, int(f.parent.name.removeprefix("seed_")), inputs[name], model)
-            )
+                model = TreeRegressor.load(f) if f.suffix == ".joblib" else load_model(f)[0]
+            except (OSError, ValueError, RuntimeError, KeyError, EOFError) as exc:
+                raise DataError(f, f"not a loadable model: {exc}") from None
+            seed = int(f.parent.name.removeprefix("seed_"))
+            out.append(LoadedNet(name, seed, inputs[name], model))
     return out
 
 
@@ -216,14 +217,19 @@ def network_sums(
     nee: NDArray[np.float64],
 ) -> list[dict[str, Any]]:
     """Per network and seed, then the mean ± sd over each network's seeds."""
+    from pernn.baselines.trees import TreeRegressor
     from pernn.nee import fullday_gap as fg
     from pernn.nee import fullday_model as fm
+    from pernn.nee.fullday_trees import predict_x
     from pernn.train.loop import predict
 
     per: dict[str, list[dict[str, Any]]] = {}
     for net in nets:
         if net.inputs == "gap":
             pred = fg.predict_rows(net.model, data, ctx, rows)
+        elif isinstance(net.model, TreeRegressor):
+            x = data.tensors["x"][torch.as_tensor(rows)].numpy().astype(np.float64)
+            pred = {fm.OUTPUT: predict_x(net.model, x)}
         else:
             idx = torch.as_tensor(rows)
             batch = {k: data.tensors[k][idx] for k in ("x", *fm.CONTEXT)}
@@ -287,7 +293,7 @@ def prepare(
     if full.networks and models_root is None:
         raise ConfigError("nee_fullday.train.models are set: the stage needs --models")
     nets = (
-        load_networks(models_root, full.networks, {n: full.nets[n].inputs for n in full.networks})
+        load_networks(models_root, full.networks, {n: full.inputs_of(n) for n in full.networks})
         if models_root is not None and full.networks
         else []
     )

@@ -49,6 +49,7 @@ from pernn.flux import daytime
 from pernn.flux.readers import site_meta_from_attrs
 from pernn.flux.solar import potential_radiation_for_intervals
 from pernn.nee.fullday_model import FullDayData, FullDayNet, TrainedDayNet
+from pernn.nee.fullday_trees import FullDayTree, TrainedTree
 from pernn.train.runs import TrainSettings
 
 log = logging.getLogger(__name__)
@@ -82,6 +83,7 @@ class FullDayConfig:
     mds: dict[str, Any] = field(default_factory=dict)  # MDSConfig overrides (as evaluate_nee)
     label_max_days: float = 4.0  # Phase I labels: the nearest good window within this
     nets: dict[str, FullDayNet] = field(default_factory=dict)  # network entries
+    trees: dict[str, FullDayTree] = field(default_factory=dict)  # tree rivals (same rows)
     train: TrainSettings | None = None  # which nets train, seeds, phases (None: no networks)
     gap_training: GapTrainingConfig = field(
         default_factory=GapTrainingConfig
@@ -104,12 +106,24 @@ class FullDayConfig:
 
     @property
     def networks(self) -> tuple[str, ...]:
+        """The learned fillers that train (``train.models``: networks and trees)."""
         return tuple(self.train.models) if self.train is not None else ()
+
+    def inputs_of(self, name: str) -> str:
+        """``drivers`` or ``gap`` for a network or tree entry."""
+        entry = self.nets.get(name) or self.trees.get(name)
+        if entry is None:
+            raise ConfigError(
+                f"params.yaml: nee_fullday.train.models has {name!r}, in neither "
+                f"nee_fullday.nets ({sorted(self.nets)}) nor nee_fullday.trees "
+                f"({sorted(self.trees)})"
+            )
+        return entry.inputs
 
     @property
     def gap_networks(self) -> tuple[str, ...]:
-        """The networks of :attr:`networks` with ``inputs: gap``."""
-        return tuple(n for n in self.networks if n in self.nets and self.nets[n].inputs == "gap")
+        """The learned fillers of :attr:`networks` with ``inputs: gap``."""
+        return tuple(n for n in self.networks if self.inputs_of(n) == "gap")
 
 
 def prepared_drivers(clean: pd.DataFrame) -> pd.DataFrame:
@@ -433,9 +447,10 @@ def report_markdown(summary: pd.DataFrame, meta: Mapping[str, Any]) -> str:
             maes = ", ".join(f"{v['val']['nee_mae']:.3f}" for v in seeds.values())
             n_rows = first.get("n_rows", {}).get("train")
             rows_txt = f"{n_rows:,}" if isinstance(n_rows, int) else "–"
+            n_par = int(first["parameters"]["total"])
+            par_txt = f"{n_par:,}" if n_par else "– (trees)"
             lines.append(
-                f"| {name} | {inputs.get(name, 'drivers')} | {first['parameters']['total']:,} "
-                f"| {rows_txt} | {maes} |"
+                f"| {name} | {inputs.get(name, 'drivers')} | {par_txt} | {rows_txt} | {maes} |"
             )
         if meta.get("gap_physics_val_mae") is not None:
             lines += [
@@ -531,7 +546,7 @@ class TrainedNetworks:
     tensors they predict from, and the per-seed summaries per network."""
 
     static: dict[str, NDArray[np.float64]] = field(default_factory=dict)
-    gap: list[TrainedDayNet] = field(default_factory=list)
+    gap: list[TrainedDayNet | TrainedTree] = field(default_factory=list)
     data: FullDayData | None = None
     summaries: dict[str, Any] = field(default_factory=dict)
     # the physics alone on the gap-conditioned networks' validation rows (their yardstick)
@@ -588,13 +603,21 @@ def train_networks(
             len(gap_data.rows("val")[fm.OUTPUT]),
         )
     for name in settings.models:
-        if name not in cfg.nets:
-            raise ConfigError(
-                f"params.yaml: nee_fullday.train.models has {name!r}, not in nee_fullday.nets "
-                f"({sorted(cfg.nets)})"
+        rows = gap_data if cfg.inputs_of(name) == "gap" and gap_data is not None else data
+        if name in cfg.trees:
+            result.summaries[name] = _train_trees(
+                name,
+                cfg.trees[name],
+                rows,
+                data,
+                settings.seeds,
+                models_root,
+                tracker,
+                ctx,
+                result,
             )
+            continue
         entry = cfg.nets[name]
-        rows = gap_data if entry.inputs == "gap" and gap_data is not None else data
 
         def train(
             seed: int, out: Path, run: Run, name: str = name, entry: Any = entry, rows: Any = rows
@@ -646,6 +669,63 @@ def train_networks(
             {"train": len(rows.rows("train")[fm.OUTPUT]), "val": len(rows.rows("val")[fm.OUTPUT])},
         )
     return result
+
+
+def _train_trees(
+    name: str,
+    entry: FullDayTree,
+    rows: FullDayData,
+    data: FullDayData,
+    seeds: Sequence[int],
+    models_root: Path,
+    tracker: Any,
+    ctx: Any,
+    result: TrainedNetworks,
+) -> dict[str, Any]:
+    """A tree rival per seed, on the rows of its inputs (MLflow and folders as the networks)."""
+    from pernn.config import flatten
+    from pernn.nee import fullday_model as fm
+    from pernn.nee import fullday_trees as ft
+    from pernn.tracking import Run
+    from pernn.train import runs
+
+    def train(seed: int, out: Path, run: Run) -> dict[str, Any]:
+        tree = ft.fit_tree(name, entry, rows, seed)
+        ft.save_tree(tree, out)
+        if entry.inputs == "gap":
+            result.gap.append(tree)
+        else:
+            x = data.tensors["x"].numpy().astype(np.float64)
+            result.static[f"{name}@{seed}"] = ft.predict_x(tree, x)
+        return {
+            "model": name,
+            "seed": seed,
+            "parameters": {"total": 0},  # as the NEE study's trees
+            "best_iteration": tree.model.best_iteration,
+            "val": {"nee_mae": tree.val_mae},
+        }
+
+    tags = {
+        "model": name,
+        "family": entry.kind,
+        "physics": "none",
+        "physics_mode": "none",
+        "residual": "no",
+        "inputs": entry.inputs,
+        "study": "fullday",
+    }
+    return runs.train_seeds(
+        name,
+        list(seeds),
+        models_root / name,
+        train,
+        tracker,
+        ctx,
+        tags,
+        {"entry": to_dict(entry)},
+        lambda seed: flatten({"tree": to_dict(entry), "seed": seed}),
+        {"train": len(rows.rows("train")[fm.OUTPUT]), "val": len(rows.rows("val")[fm.OUTPUT])},
+    )
 
 
 def _gap_data(
@@ -753,7 +833,7 @@ def _write_outputs(
         "splits": list(cfg.splits),
         "fillers": [*cfg.fillers, *cfg.networks],
         "trained": trained,
-        "inputs": {name: cfg.nets[name].inputs for name in cfg.networks},
+        "inputs": {name: cfg.inputs_of(name) for name in cfg.networks},
         "gap_physics_val_mae": gap_physics_val_mae,
     }
     io.write_csv(scores, scores_out, index=False, stable_floats=True)
@@ -766,7 +846,7 @@ def _write_outputs(
         "networks": {
             name: {
                 s: {
-                    "inputs": cfg.nets[name].inputs,
+                    "inputs": cfg.inputs_of(name),
                     "val_nee_mae": v["val"]["nee_mae"],
                     "parameters": v["parameters"]["total"],
                     "n_rows": v["n_rows"],

@@ -32,6 +32,7 @@ import torch
 from numpy.typing import NDArray
 
 from pernn import schema
+from pernn.baselines.trees import TreeRegressor
 from pernn.flux import daytime
 from pernn.nee import fullday_model as fm
 from pernn.nee.config import GapsConfig
@@ -42,6 +43,7 @@ from pernn.nee.fullday import (
     index_gaps,
     lasslop_context,
 )
+from pernn.nee.fullday_trees import TrainedTree, predict_x
 from pernn.train.loop import predict
 
 log = logging.getLogger(__name__)
@@ -151,17 +153,19 @@ def build_gap_data(
 
 
 def predict_rows(
-    net: fm.TrainedDayNet | torch.nn.Module,
+    net: fm.TrainedDayNet | TrainedTree | TreeRegressor | torch.nn.Module,
     base: fm.FullDayData,
     ctx: LasslopContext,
     rows: NDArray[np.int64],
 ) -> dict[str, NDArray[np.float64]]:
-    """A gap-conditioned network's outputs (NEE, the heads' parameters, the physics' NEE) at
-    ``rows`` of ``base``, from the refit ``ctx``: arrays of ``len(rows)``, NaN where the refit
-    has no window."""
-    model = net.model if isinstance(net, fm.TrainedDayNet) else net
+    """A gap-conditioned network's outputs (NEE, the heads' parameters, the physics' NEE; a
+    tree: NEE) at ``rows`` of ``base``, from the refit ``ctx``: arrays of ``len(rows)``, NaN
+    where the refit has no window."""
     x_drivers = base.tensors["x"].numpy().astype(np.float64)
     feats = gap_features(x_drivers, ctx, rows)
+    if isinstance(net, (TrainedTree, TreeRegressor)):
+        return {fm.OUTPUT: predict_x(net, feats)}
+    model = net.model if isinstance(net, fm.TrainedDayNet) else net
     ok = np.isfinite(feats).all(axis=1)
     out: dict[str, NDArray[np.float64]] = {}
     if ok.any():
@@ -174,7 +178,7 @@ def predict_rows(
 
 
 def predict_gaps(
-    net: fm.TrainedDayNet,
+    net: fm.TrainedDayNet | TrainedTree,
     base: fm.FullDayData,
     ctx: LasslopContext,
     gaps: Sequence[Gap],

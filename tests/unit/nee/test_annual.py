@@ -52,10 +52,12 @@ def trained(clean, tmp_path_factory):
         test_end=None,
     )
     section = params["nee_fullday"]
-    section["train"].update(models=["pernn_day", "fcnn_day", "penn_gap"], seeds=[0, 1])
-    section["train"]["max_epochs"] = 2
+    section["train"].update(models=["pernn_day", "fcnn_day", "rf_day", "penn_gap", "xgb_gap"])
+    section["train"].update(seeds=[0, 1], max_epochs=2)
     for entry in section["nets"].values():
         entry["net"]["encoder"]["hidden"] = [8]
+    for entry in section["trees"].values():
+        entry["params"] = {"n_estimators": 20}
     params["nee_gaps"].update(lengths_days={"1d": 1}, counts={"1d": 2})
     section["gap_training"] = {"replicates": 1, "seed": 3}
     params["nee_annual"] = {"splits": ["train", "val", "test"]}
@@ -87,7 +89,8 @@ def test_every_filler_keeps_the_measured_half_hours_and_fills_the_rest(clean, tr
     summary = an.run_annual(params, inp, models, *out)
     table = pd.read_csv(out[0], dtype={"seed": str})
     year = int(clean[schema.TIMESTAMP_START].dt.year.iloc[0])
-    assert set(table["filler"]) == {"mds", "lasslop", "pernn_day", "fcnn_day", "penn_gap"}
+    fillers = {"mds", "lasslop", "pernn_day", "fcnn_day", "rf_day", "penn_gap", "xgb_gap"}
+    assert set(table["filler"]) == fillers
     nee = clean[schema.NEE].to_numpy(np.float64)
     first = int(np.flatnonzero(np.isfinite(nee))[0])
     nee = nee[first:]
@@ -97,7 +100,8 @@ def test_every_filler_keeps_the_measured_half_hours_and_fills_the_rest(clean, tr
     measured_gc = float(np.nansum(nee)) * 1800.0 * C_G_PER_UMOL
     by = table.set_index(["filler", "seed"])
     # a filler changes the sum only through the half hours it fills
-    for key in (("mds", "-"), ("lasslop", "-"), ("pernn_day", "0"), ("penn_gap", "1")):
+    keys = [("mds", "-"), ("lasslop", "-"), ("pernn_day", "0"), ("penn_gap", "1")]
+    for key in [*keys, ("rf_day", "0"), ("xgb_gap", "1")]:
         row = by.loc[key]
         assert row["unfilled"] == 0
         assert row["nee_f_gc"] != pytest.approx(measured_gc, abs=1e-9)
@@ -114,14 +118,9 @@ def test_every_filler_keeps_the_measured_half_hours_and_fills_the_rest(clean, tr
             assert mean[f"{flux}_gc"] == pytest.approx(np.mean(v), rel=1e-3)
             assert mean[f"{flux}_sd_gc"] == pytest.approx(np.std(v, ddof=1), rel=1e-3, abs=1e-4)
         assert mean["gpp_gc"] > 0 and mean["reco_gc"] > 0
-    assert math.isnan(by.loc[("fcnn_day", "mean"), "gpp_gc"])  # no physics block, no GPP
-    assert set(summary["years"][str(year)]) == {
-        "mds",
-        "lasslop",
-        "pernn_day",
-        "fcnn_day",
-        "penn_gap",
-    }
+    for name in ("fcnn_day", "rf_day", "xgb_gap"):  # no physics block, no GPP
+        assert math.isnan(by.loc[(name, "mean"), "gpp_gc"])
+    assert set(summary["years"][str(year)]) == fillers
     text = out[2].read_text(encoding="utf-8")
     assert f"## {year}" in text and "| mds |" in text and "| penn_gap |" in text
 

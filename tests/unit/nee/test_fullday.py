@@ -190,11 +190,12 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     )
     section = params["nee_fullday"]
     train = section["train"]
-    train.update(
-        models=["pernn_day", "pinn_day", "fcnn_day", "pernn_gap"], seeds=[0], max_epochs=2
-    )
+    models = ["pernn_day", "pinn_day", "fcnn_day", "xgb_day", "pernn_gap", "xgb_gap"]
+    train.update(models=models, seeds=[0], max_epochs=2)
     for entry in section["nets"].values():
         entry["net"]["encoder"]["hidden"] = [8]
+    for entry in section["trees"].values():
+        entry["params"] = {"n_estimators": 20}
     # the gap-conditioned network's simulated gaps: one-day gaps fit in the short splits
     params["nee_gaps"].update(lengths_days={"1d": 1}, counts={"1d": 2})
     section["gap_training"] = {"replicates": 1, "seed": 3}
@@ -203,25 +204,26 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     out = [tmp_path / "scores.csv", tmp_path / "fullday.json", tmp_path / "fullday.md"]
     result = fd.run_fullday(params, inp, gaps, *out, models_root=tmp_path / "models")
     scores = pd.read_csv(out[0])
-    assert set(scores["filler"]) == {
-        "mds",
-        "lasslop",
-        "pernn_day",
-        "pinn_day",
-        "fcnn_day",
-        "pernn_gap",
-    }
+    assert set(scores["filler"]) == {"mds", "lasslop", *models}
     for _, grp in scores.groupby("period"):
         assert grp["n_scored"].nunique() == 1
-    assert set(result["networks"]) == {"pernn_day", "pinn_day", "fcnn_day", "pernn_gap"}
+    assert set(result["networks"]) == set(models)
+    # the tree rivals: same rows (the gap one on the simulated gaps), saved, in the report
+    from pernn.baselines.trees import TreeRegressor
+    from pernn.nee.fullday_gap import GAP_INPUTS, PRIORS
+
+    tree = TreeRegressor.load(tmp_path / "models" / "xgb_gap" / "seed_0" / "model.joblib")
+    assert tree.model.n_features_in_ == len(GAP_INPUTS)
+    nets = result["networks"]
+    assert nets["xgb_gap"]["0"]["n_rows"] == nets["pernn_gap"]["0"]["n_rows"]
+    assert nets["xgb_day"]["0"]["n_rows"] == nets["pernn_day"]["0"]["n_rows"]
+    assert "| xgb_gap | gap | – (trees) |" in out[2].read_text()
     model, info = load_model(tmp_path / "models" / "pernn_day" / "seed_0" / "model.pt")
     assert info["meta"]["study"] == "fullday" and model.physics is not None
     assert type(model.physics).__name__ == "LasslopNEE"
     pinn, _ = load_model(tmp_path / "models" / "pinn_day" / "seed_0" / "model.pt")
     assert pinn.physics_mode == "loss_only" and pinn.direct is not None  # physics in the loss
     # the gap-conditioned PERNN: drivers + the refit outside the gap, relative heads
-    from pernn.nee.fullday_gap import GAP_INPUTS, PRIORS
-
     gap_model, _ = load_model(tmp_path / "models" / "pernn_gap" / "seed_0" / "model.pt")
     assert gap_model.normalizers["x"].mean.numel() == len(GAP_INPUTS)
     assert gap_model.heads["light"].priors == PRIORS  # every parameter relative to its prior
