@@ -1,10 +1,28 @@
 import copy
+import sys
+from pathlib import Path
 
 import pytest
 
 from pernn import schema
 from pernn.config import load_params
 from pernn.nee import synthetic
+
+
+@pytest.fixture(scope="module")
+def clean():
+    """The real US-Tw3 fortnight (tests/fixtures), read and cleaned as clean_flux does: the
+    full-day studies' table."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "flux"))
+    from flux_helpers import US_SLICE, site
+
+    from pernn.flux import clean as cl
+    from pernn.flux.config import CleanConfig, IngestConfig
+    from pernn.flux.readers import read_flux_file
+
+    raw = read_flux_file(US_SLICE, "US-Tw3", site(), IngestConfig())
+    table, _ = cl.clean_table(raw, CleanConfig(), 30, US_SLICE)
+    return table
 
 
 @pytest.fixture(scope="session")

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import copy
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -17,21 +15,6 @@ from pernn import io, schema
 from pernn.errors import ConfigError, DataError
 from pernn.flux.daytime import C_G_PER_UMOL
 from pernn.nee import annual as an
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "flux"))
-
-
-@pytest.fixture(scope="module")
-def clean():
-    from flux_helpers import US_SLICE, site
-
-    from pernn.flux import clean as cl
-    from pernn.flux.config import CleanConfig, IngestConfig
-    from pernn.flux.readers import read_flux_file
-
-    raw = read_flux_file(US_SLICE, "US-Tw3", site(), IngestConfig())
-    table, _ = cl.clean_table(raw, CleanConfig(), 30, US_SLICE)
-    return table
 
 
 @pytest.fixture(scope="module")

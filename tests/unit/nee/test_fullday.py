@@ -3,9 +3,6 @@ physics alone fill every half hour of a gap without its NEE, scored on the same 
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -14,21 +11,6 @@ from pernn import io, schema
 from pernn.errors import ConfigError, DataError
 from pernn.flux.daytime import DaytimeConfig
 from pernn.nee import fullday as fd
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "flux"))
-
-
-@pytest.fixture(scope="module")
-def clean():
-    from flux_helpers import US_SLICE, site
-
-    from pernn.flux import clean as cl
-    from pernn.flux.config import CleanConfig, IngestConfig
-    from pernn.flux.readers import read_flux_file
-
-    raw = read_flux_file(US_SLICE, "US-Tw3", site(), IngestConfig())
-    table, _ = cl.clean_table(raw, CleanConfig(), 30, US_SLICE)
-    return table
 
 
 def _gaps(table: pd.DataFrame, days=(5, 8), length_days=1.0) -> pd.DataFrame:
