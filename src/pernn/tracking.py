@@ -229,7 +229,15 @@ class Tracker:
             import mlflow
 
             warnings.filterwarnings("ignore", message=".*noload.*")
+            # mlflow.set_tracking_uri also exports $MLFLOW_TRACKING_URI, which resolve_uri gives
+            # precedence: put back what the user had, or every later Tracker in this process
+            # (a second stage or test with its own tracking.uri) would log to this store
+            user_uri = os.environ.get("MLFLOW_TRACKING_URI")
             mlflow.set_tracking_uri(self.uri)
+            if user_uri is None:
+                os.environ.pop("MLFLOW_TRACKING_URI", None)
+            else:
+                os.environ["MLFLOW_TRACKING_URI"] = user_uri
             exp = mlflow.set_experiment(experiment)
             self._experiment_id = exp.experiment_id
             if exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
