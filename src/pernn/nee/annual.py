@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import pickle
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -180,7 +181,14 @@ def load_networks(
         for f in files:
             try:
                 model = TreeRegressor.load(f) if f.suffix == ".joblib" else load_model(f)[0]
-            except (OSError, ValueError, RuntimeError, KeyError, EOFError) as exc:
+            except (
+                OSError,
+                ValueError,
+                RuntimeError,
+                KeyError,
+                EOFError,
+                pickle.UnpicklingError,
+            ) as exc:
                 raise DataError(f, f"not a loadable model: {exc}") from None
             seed = int(f.parent.name.removeprefix("seed_"))
             out.append(LoadedNet(name, seed, inputs[name], model))
@@ -208,6 +216,37 @@ def _components(
     return gpp.numpy().astype(np.float64), reco.numpy().astype(np.float64)
 
 
+def filler_outputs(
+    net: LoadedNet, data: Any, ctx: Any, rows: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.float64] | None]:
+    """One network's or tree's NEE at ``rows`` of ``data`` (the full-day tensors; NaN where it
+    gives none) and, for a network with the ``lasslop`` block, its GPP and Reco there (else
+    None). Gap-conditioned ones read the partitioning ``ctx`` (a
+    :class:`~pernn.nee.fullday.LasslopContext`) as they read a test gap's refit."""
+    from pernn.baselines.trees import TreeRegressor
+    from pernn.nee import fullday_gap as fg
+    from pernn.nee import fullday_model as fm
+    from pernn.nee.fullday_trees import predict_x
+    from pernn.train.loop import predict
+
+    if net.inputs == "gap":
+        pred = fg.predict_rows(net.model, data, ctx, rows)
+    elif isinstance(net.model, TreeRegressor):
+        x = data.tensors["x"][torch.as_tensor(rows)].numpy().astype(np.float64)
+        pred = {fm.OUTPUT: predict_x(net.model, x)}
+    else:
+        idx = torch.as_tensor(rows)
+        batch = {k: data.tensors[k][idx] for k in ("x", *fm.CONTEXT)}
+        pred = {
+            k: v.numpy().ravel().astype(np.float64)
+            for k, v in predict(net.model, batch).items()
+            if v.ndim == 2 and v.shape[1] == 1
+        }
+    fill = pred.get(fm.OUTPUT, np.full(rows.size, np.nan))
+    gpp, reco = _components(net.model, pred, data, rows)
+    return fill, gpp, reco
+
+
 def network_sums(
     nets: Sequence[LoadedNet],
     data: Any,
@@ -217,29 +256,9 @@ def network_sums(
     nee: NDArray[np.float64],
 ) -> list[dict[str, Any]]:
     """Per network and seed, then the mean ± sd over each network's seeds."""
-    from pernn.baselines.trees import TreeRegressor
-    from pernn.nee import fullday_gap as fg
-    from pernn.nee import fullday_model as fm
-    from pernn.nee.fullday_trees import predict_x
-    from pernn.train.loop import predict
-
     per: dict[str, list[dict[str, Any]]] = {}
     for net in nets:
-        if net.inputs == "gap":
-            pred = fg.predict_rows(net.model, data, ctx, rows)
-        elif isinstance(net.model, TreeRegressor):
-            x = data.tensors["x"][torch.as_tensor(rows)].numpy().astype(np.float64)
-            pred = {fm.OUTPUT: predict_x(net.model, x)}
-        else:
-            idx = torch.as_tensor(rows)
-            batch = {k: data.tensors[k][idx] for k in ("x", *fm.CONTEXT)}
-            pred = {
-                k: v.numpy().ravel().astype(np.float64)
-                for k, v in predict(net.model, batch).items()
-                if v.ndim == 2 and v.shape[1] == 1
-            }
-        fill = pred.get(fm.OUTPUT, np.full(rows.size, np.nan))
-        gpp, reco = _components(net.model, pred, data, rows)
+        fill, gpp, reco = filler_outputs(net, data, ctx, rows)
         per.setdefault(net.name, []).append(
             _record(year, net.name, str(net.seed), nee, fill, gpp, reco)
         )

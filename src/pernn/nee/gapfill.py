@@ -20,7 +20,11 @@ Every step is the project's library code, composed in REddyProc's order:
 5. optionally a trained night-time network's own Lloyd-Taylor respiration (``RECO_PERNN``,
    the mean over its seeds; :mod:`pernn.nee.predictors`) at night, where it was trained (by
    day its radiation and hour inputs lie outside its training data), compared with the
-   measured night NEE and the partitionings' Reco in the summary (:func:`night_check`).
+   measured night NEE and the partitionings' Reco in the summary (:func:`night_check`);
+6. optionally a trained full-day network (:mod:`pernn.nee.gapfill_day`): its NEE at every
+   half hour (``NEE_PERNN``), NEE with the measured half hours kept and the rest filled by it
+   (``NEE_PERNN_f``; MDS's ``NEE_f`` where it gives none), and with the ``lasslop`` block its
+   GPP and Reco (``GPP_PERNN_DT``, ``RECO_PERNN_DT``).
 
 Quality flags follow REddyProc: ``0`` measured; MDS ``1``-``3`` by method and window (look-up
 table on Rg, Tair and VPD: 1 up to ±7 days, 2 up to ±28, else 3; on Rg only: 1 up to ±7, 2 up
@@ -74,6 +78,7 @@ from pernn.flux.daytime import partition_daytime as daytime_partition
 from pernn.flux.features import add_time_features
 from pernn.flux.partition import _year_groups, partition_nee
 from pernn.flux.partition_config import PartitionConfig
+from pernn.nee.gapfill_day import DayFill, DayModel, day_model_fill, seed_sum_sd
 
 log = logging.getLogger(__name__)
 
@@ -474,15 +479,24 @@ def _date(stamp: Any, fmt: str = "%Y-%m-%d") -> str:
     return f"{pd.to_datetime(str(stamp), format=STAMP):{fmt}}"
 
 
-SUM_COLUMNS = ("NEE_f", "RECO_NT", "GPP_NT", "RECO_DT", "GPP_DT")
+SUM_COLUMNS = (
+    "NEE_f", "RECO_NT", "GPP_NT", "RECO_DT", "GPP_DT", "NEE_PERNN_f", "RECO_PERNN_DT",
+    "GPP_PERNN_DT",
+)  # fmt: skip
 
 
-def annual_sums(out: pd.DataFrame, step_minutes: int, nee_fall: FloatArray) -> pd.DataFrame:
+def annual_sums(
+    out: pd.DataFrame,
+    step_minutes: int,
+    nee_fall: FloatArray,
+    day_seeds: FloatArray | None = None,
+) -> pd.DataFrame:
     """One row per year (block) of ``out`` (the output table with its ``YEAR`` column): the
     half hours, the measured share of NEE, the shares of each NEE_fqc class, the sum of each
     flux (g C m-2; a flux missing at some half hours is summed over the others and the
     count is given) and the NEE sum's random sd (:func:`random_sum_sd`). ``nee_fall``: the
-    MDS estimate at every row (REddyProc's ``NEE_fall``)."""
+    MDS estimate at every row (REddyProc's ``NEE_fall``); ``day_seeds``: a full-day
+    network's NEE per seed (seeds x rows), whose spread is the sd of the NEE_PERNN_f sum."""
     step_s = step_minutes * 60.0
     rows = []
     for year, part in out.groupby("YEAR", sort=True):
@@ -513,11 +527,15 @@ def annual_sums(out: pd.DataFrame, step_minutes: int, nee_fall: FloatArray) -> p
         )
         rec["NEE_f_sd_gC"] = sd
         rec["n_eff"] = n_eff
+        if day_seeds is not None:
+            rec["NEE_PERNN_f_sd_gC"] = seed_sum_sd(
+                nee, day_seeds[:, idx], part["NEE_f"].to_numpy(np.float64), step_s
+            )
         rows.append(rec)
     return pd.DataFrame(rows)
 
 
-NIGHT_COLUMNS = ("RECO_NT", "RECO_DT", "RECO_PERNN")
+NIGHT_COLUMNS = ("RECO_NT", "RECO_DT", "RECO_PERNN", "RECO_PERNN_DT")
 
 
 def night_check(out: pd.DataFrame) -> pd.DataFrame:
@@ -626,11 +644,16 @@ def run_gapfill(
     model: RecoModel | None = None,
     model_required: bool = True,
     progress_mode: str | None = None,
+    day_model: DayModel | None = None,
+    day_model_required: bool = True,
 ) -> GapfillResult:
     """Read, validate, clean, gap-fill and partition ``path`` (the module docstring); pure
     apart from reading the file (nothing is written). ``model``: a network whose Reco becomes
     ``RECO_PERNN``; when the file lacks its drivers that is an error, or (``model_required``
-    False, the default model) a warning and no column."""
+    False, the default model) a warning and no column. ``day_model``: a full-day network
+    whose NEE becomes ``NEE_PERNN`` and ``NEE_PERNN_f``; a gap-conditioned one needs the
+    daytime partitioning (without it: an error, or a warning and no column when not
+    ``day_model_required``)."""
     settings = settings or GapfillSettings.from_params()
     path = Path(path)
     source = str(path)
@@ -638,7 +661,17 @@ def run_gapfill(
     meta = site.meta()
     t_start = time.monotonic()
     info: dict[str, Any] = {"file": source, "site": dataclasses.asdict(site)}
-    steps = Steps(8, mode=progress_mode)
+    if day_model is not None and day_model.inputs == "gap" and not settings.daytime:
+        why = (
+            f"full-day model {day_model.name} ({day_model.path}) reads the file's daytime "
+            "partitioning, which --no-daytime skips"
+        )
+        if day_model_required:
+            raise ConfigError(f"{why}; run with --daytime or --no-day-model")
+        log.warning("%s; no NEE_PERNN column", why)
+        info["day_model_skipped"] = why
+        day_model = None
+    steps = Steps(9, mode=progress_mode)
     try:
         with steps.step("read"):
             raw = readers.read_flux_file(path, site.site_id, sc, settings.ingest)
@@ -699,8 +732,12 @@ def run_gapfill(
             settings.partition.t0_k,
         )
         gpp_dt = reco_dt = None
+        near: dict[str, FloatArray] = {}
+        distance = np.full(n, np.nan)
         with steps.step("daytime partitioning" if settings.daytime else "daytime (skipped)"):
             if settings.daytime:
+                from pernn.nee.fullday_model import interpolated_window
+
                 inp = drivers.copy()
                 inp[NEE_SD] = mds["nee_fsd"]
                 dt_cfg = settings.daytime_cfg
@@ -714,6 +751,12 @@ def run_gapfill(
                     gpp_dt[rows] = res.table[GPP_DT].to_numpy()
                     reco_dt[rows] = res.table[RECO_DT].to_numpy()
                     windows.update(res.summary["blocks"])
+                    # the windows' parameters at each half hour (what a gap-conditioned
+                    # full-day network reads)
+                    block_near, block_distance = interpolated_window(res.table, res.windows)
+                    for key, v in block_near.items():
+                        near.setdefault(key, np.full(n, np.nan))[rows] = v
+                    distance[rows] = block_distance
                 info["daytime"] = windows
         reco_pernn = None
         with steps.step(f"{model.name} Reco" if model is not None else "model (none)"):
@@ -730,6 +773,33 @@ def run_gapfill(
                     "features": list(model.features),
                     "coverage": float(np.isfinite(reco_pernn).mean()),
                     "trained_on": model.site,
+                }
+        day: DayFill | None = None
+        with steps.step(
+            f"{day_model.name} NEE" if day_model is not None else "full-day model (none)"
+        ):
+            if day_model is not None:
+                day = day_model_fill(
+                    day_model,
+                    clean,
+                    drivers,
+                    None if reco_dt is None or gpp_dt is None else reco_dt - gpp_dt,
+                    (near, distance) if settings.daytime else None,
+                    settings.daytime_cfg.use_solar_time,
+                )
+                day_nee = day.nee_mean
+                missing_nee = ~np.isfinite(nee_obs)
+                info["day_model"] = {
+                    "name": day_model.name,
+                    "path": str(day_model.path),
+                    "inputs": day_model.inputs,
+                    "description": day_model.description,
+                    "seeds": len(day_model.seeds),
+                    "coverage": float(np.isfinite(day_nee).mean()),
+                    "mds_fallback": int((missing_nee & ~np.isfinite(day_nee)).sum()),
+                    "filled": int((missing_nee & np.isfinite(day_nee)).sum()),
+                    "trained_on": day_model.site,
+                    "components": day.gpp is not None,
                 }
         with steps.step("tables"):
             out = pd.DataFrame(
@@ -750,10 +820,20 @@ def run_gapfill(
                 out["RECO_DT"], out["GPP_DT"] = reco_dt, gpp_dt
             if reco_pernn is not None:
                 out["RECO_PERNN"] = reco_pernn
+            if day is not None:
+                day_nee = day.nee_mean
+                out["NEE_PERNN"] = day_nee
+                out["NEE_PERNN_f"] = np.where(
+                    np.isfinite(nee_obs), nee_obs, np.where(np.isfinite(day_nee), day_nee, nee_f)
+                )
+                if day.gpp is not None and day.reco is not None:
+                    out["RECO_PERNN_DT"], out["GPP_PERNN_DT"] = day.reco, day.gpp
             for name, col in DRIVERS.items():
                 out[f"{name}_f"] = filled[col]
                 out[f"{name}_fqc"] = quality_flags(how[col]).to_numpy()
-            annual = annual_sums(out, site.step_minutes, mds["nee_fall"])
+            annual = annual_sums(
+                out, site.step_minutes, mds["nee_fall"], None if day is None else day.nee
+            )
             info["long_gaps"] = long_gaps(clean[schema.NEE], ts, site.step_minutes)
             info["drivers_measured"] = {
                 name: float(clean[col].notna().mean()) for name, col in DRIVERS.items()
@@ -925,7 +1005,9 @@ def summary_parts(result: GapfillResult, out_csv: Path) -> list[str]:
         ]
         for c in cols[1:]:
             miss = f" ({r[f'{c}_missing']} half hours missing)" if r[f"{c}_missing"] else ""
-            cells.append(_num(r[f"{c}_gC"]) + miss)
+            sd = r.get(f"{c}_sd_gC")
+            spread = f" ± {_num(sd, 1)}" if sd is not None and math.isfinite(sd) else ""
+            cells.append(_num(r[f"{c}_gC"]) + spread + miss)
         lines.append("| " + " | ".join(cells) + " |")
     partial = [
         f"{r['year']} ({r['first']} .. {r['last']})"
@@ -950,7 +1032,14 @@ def summary_parts(result: GapfillResult, out_csv: Path) -> list[str]:
         "measured half hours, mean of its squares divided by (n_eff - 1), n_eff the effective "
         "number of independent observations of the autocorrelated residuals NEE - NEE_fall "
         "(Zieba & Ramza 2011), times the number of half hours. It leaves out the u* threshold "
-        "and systematic errors.",
+        "and systematic errors."
+        + (
+            " NEE_PERNN_f: the measured half hours kept, the rest filled by the full-day "
+            "network (below); its ± is the sd of the sum over the network's seeds (training "
+            "randomness only, a lower bound)."
+            if "NEE_PERNN_f" in cols
+            else ""
+        ),
     ]
     parts += lines
     qc_head = ["year", "NEE measured", "NEE_fqc 1", "NEE_fqc 2", "NEE_fqc 3", "n_eff"]
@@ -1036,7 +1125,53 @@ def summary_parts(result: GapfillResult, out_csv: Path) -> list[str]:
     else:
         mlines.append("No network given and none trained (models/nee/pernn_met): no RECO_PERNN.")
     parts += mlines
+    parts += day_model_lines(info)
     return parts
+
+
+def day_model_lines(info: Mapping[str, Any]) -> list[str]:
+    """The summary's section on the full-day network (or why there is none)."""
+    lines = ["\n## Full-day network\n"]
+    if "day_model" not in info:
+        why = info.get("day_model_skipped") or (
+            "no full-day network given and none trained (models/nee_fullday/penn_gap)"
+        )
+        return [*lines, f"No NEE_PERNN column: {why}."]
+    m = info["day_model"]
+    reads = (
+        "the gap-filled drivers and the file's own daytime partitioning (its windows' "
+        "parameters interpolated to the half hour, the distance to the nearer window, its NEE)"
+        if m["inputs"] == "gap"
+        else "the gap-filled drivers, potential radiation and the time of day and year only"
+    )
+    lines.append(
+        f"NEE_PERNN: `{m['path']}` ({m['name']}: {m['description'] or 'stage fullday_nee'}; "
+        f"{m['seeds']} seed(s), their mean), reading {reads}; it gives a value at "
+        f"{m['coverage']:.1%} of all half hours. NEE_PERNN_f keeps the measured NEE and fills "
+        f"{m['filled']} half hours with it"
+        + (
+            f" and {m['mds_fallback']} with MDS's NEE_f where it gives none"
+            if m["mds_fallback"]
+            else ""
+        )
+        + ". "
+        + (
+            "GPP_PERNN_DT and RECO_PERNN_DT: the two terms of its light-response block "
+            "(Lasslop et al. 2010) with the network's parameters at each half hour. "
+            if m["components"]
+            else ""
+        )
+        + f"It was trained on {m['trained_on']} (params.yaml nee_data.site); reports/fullday.md "
+        "scores it against MDS and the daytime partitioning on artificial gaps there. At "
+        "another site it is a transfer"
+        + (
+            ", which starts from that site's own light response"
+            if m["inputs"] == "gap"
+            else " of the training site's light response"
+        )
+        + "."
+    )
+    return lines
 
 
 def write_outputs(result: GapfillResult, out_csv: Path, step_minutes: int) -> dict[str, Path]:

@@ -10,6 +10,7 @@ import typer
 
 from pernn.errors import DataError
 from pernn.nee import gapfill as gf
+from pernn.nee import gapfill_day as gfd
 from pernn.stage import stage
 
 FORMATS = ", ".join(gf.FORMATS)
@@ -52,6 +53,19 @@ def gapfill(
     daytime: Annotated[
         bool, typer.Option("--daytime/--no-daytime", help="daytime partitioning (the slow step)")
     ] = True,
+    day_model: Annotated[
+        Path | None,
+        typer.Option(
+            help="a trained full-day network, models/nee_fullday/<name> "
+            "(default: models/nee_fullday/penn_gap if trained)"
+        ),
+    ] = None,
+    use_day_model: Annotated[
+        bool,
+        typer.Option(
+            "--use-day-model/--no-day-model", help="add the full-day network's NEE_PERNN(_f)"
+        ),
+    ] = True,
 ) -> None:
     """Gap-fill NEE (MDS) and partition it (night-time and daytime) for every half hour of
     FILE; write a FLUXNET-style CSV and a Markdown summary with annual sums and figures.
@@ -71,7 +85,17 @@ def gapfill(
     settings = gf.GapfillSettings.from_params(daytime=daytime)
     model_path, required = gf.default_model(model, use_model)
     reco_model = gf.load_reco_model(model_path) if model_path is not None else None
-    result = gf.run_gapfill(file, site, settings, reco_model, model_required=required)
+    day_path, day_required = gfd.default_day_model(day_model, use_day_model)
+    day = gfd.load_day_model(day_path) if day_path is not None else None
+    result = gf.run_gapfill(
+        file,
+        site,
+        settings,
+        reco_model,
+        model_required=required,
+        day_model=day,
+        day_model_required=day_required,
+    )
     try:
         written = gf.write_outputs(result, out, site.step_minutes)
     except OSError as exc:
@@ -80,5 +104,11 @@ def gapfill(
         typer.echo(
             f"{r['year']}: NEE_f {gf._num(r['NEE_f_gC'])} ± {gf._num(r['NEE_f_sd_gC'], 1)} "
             f"g C m-2 ({r['half_hours']} half hours, {r['measured']:.1%} measured)"
+            + (
+                f"; NEE_PERNN_f {gf._num(r['NEE_PERNN_f_gC'])} ± "
+                f"{gf._num(r['NEE_PERNN_f_sd_gC'], 1)}"
+                if "NEE_PERNN_f_gC" in r
+                else ""
+            )
         )
     typer.echo(f"wrote {written['csv']} and {written['summary']}")

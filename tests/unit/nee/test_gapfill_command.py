@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from torch import nn
 from typer.testing import CliRunner
 
 from pernn import schema
@@ -261,7 +262,7 @@ def cli(*args: str) -> tuple[int, str]:
 def tw3_flags(out: Path) -> list[str]:
     return [
         "--site-id", "US-Tw3", "--lat", "38.1159", "--lon", "-121.6467", "--utc-offset", "-8",
-        "--out", str(out), "--no-model", "--no-daytime",
+        "--out", str(out), "--no-model", "--no-daytime", "--no-day-model",
     ]  # fmt: skip
 
 
@@ -402,6 +403,195 @@ def test_site_yaml_and_flags(tmp_path: Path) -> None:
     meta.write_text("site_id: X\nformat: reddyproc\nlatitude: 50\nlongitude: 10\nlat: 3\n")
     with pytest.raises(ConfigError, match="lat"):
         gf.load_site(meta, utc_offset_hours=1)
+
+
+# --- a full-day network's NEE ---------------------------------------------------------------
+
+# plausible input scales (the saved statistics normalise the inputs as training would)
+DAY_STATS = {
+    schema.SW_IN: (200.0, 300.0), schema.TA: (15.0, 8.0), schema.VPD: (10.0, 8.0),
+    "potential_radiation_w_m2": (300.0, 400.0), schema.HOUR_SIN: (0.0, 0.7),
+    schema.HOUR_COS: (0.0, 0.7), schema.DOY_SIN: (0.0, 0.7), schema.DOY_COS: (0.0, 0.7),
+    "alpha_local": (0.05, 0.03), "beta0_local": (20.0, 10.0), "k_local": (0.05, 0.05),
+    "rb_local": (3.0, 2.0), "e0_local": (150.0, 50.0), "nee_lasslop": (-3.0, 8.0),
+    "window_distance_days": (1.0, 1.0),
+}  # fmt: skip
+
+
+def tiny_day_model(root: Path, name: str, seeds: int = 2, nudge: float = 0.0) -> Path:
+    """Real networks of the ``nee_fullday.nets.<name>`` entry (untrained: random trunks),
+    saved as stage fullday_nee saves them. A relative head starts as its priors (the
+    physics outside the gap); ``nudge`` moves seed 1's parameters off them, so seeds differ."""
+    from pernn.config import from_dict, get_section
+    from pernn.nee import fullday_gap as fg
+    from pernn.nee import fullday_model as fm
+    from pernn.nee.fullday import FullDayConfig
+
+    params = load_params()
+    full = from_dict(FullDayConfig, dict(get_section(params, "nee_fullday")), where="x")
+    entry = full.nets[name]
+    inputs = fg.GAP_INPUTS if entry.inputs == "gap" else fm.INPUTS
+    problem = ProblemSpec(
+        inputs={
+            "x": Stats(
+                tuple(DAY_STATS[k][0] for k in inputs), tuple(DAY_STATS[k][1] for k in inputs)
+            )
+        },
+        variables={k: Stats((1.0,), (1.0,)) for k in ("nee", *fm.LABELS)},
+        output="nee",
+        context=fg.CONTEXT if entry.inputs == "gap" else fm.CONTEXT,
+    )
+    folder = root / name
+    for seed in range(seeds):
+        torch.manual_seed(seed)
+        net = build_model(entry.net, problem, params["physics"])
+        if seed == 1 and nudge:
+            last = [m for m in net.heads["light"].block.modules() if isinstance(m, nn.Linear)]
+            with torch.no_grad():
+                last[-1].bias.fill_(nudge)
+        net.eval()
+        save_model(
+            net, folder / f"seed_{seed}" / "model.pt", entry.net, problem, params["physics"],
+            meta={"name": name, "seed": seed, "study": "fullday"},
+        )  # fmt: skip
+    return folder
+
+
+def test_a_gap_conditioned_network_fills_every_gap_from_the_files_own_partitioning(
+    files: dict[str, Path], amf_full: gf.GapfillResult, tmp_path: Path
+) -> None:
+    from pernn.nee import gapfill_day as gfd
+
+    model = gfd.load_day_model(tiny_day_model(tmp_path, "penn_gap", nudge=0.1))
+    assert model.inputs == "gap" and len(model.seeds) == 2 and model.has_components
+    res = run(
+        files["ameriflux_base"], site("ameriflux_base"), gf.GapfillSettings.from_params(),
+        day_model=model,
+    )  # fmt: skip
+    t = res.table
+    new = ["NEE_PERNN", "NEE_PERNN_f", "RECO_PERNN_DT", "GPP_PERNN_DT"]
+    pd.testing.assert_frame_equal(t.drop(columns=new), amf_full.table)  # nothing else changes
+    obs = t["NEE_orig"].to_numpy()
+    net = t["NEE_PERNN"].to_numpy()
+    measured, has = np.isfinite(obs), np.isfinite(net)
+    # the file's partitioning has windows all over the two months: the network gives a value
+    # wherever the drivers are filled, and NEE_PERNN_f keeps every measurement
+    assert has.mean() > 0.99 and np.isfinite(t["NEE_PERNN_f"]).all()
+    np.testing.assert_array_equal(t["NEE_PERNN_f"].to_numpy()[measured], obs[measured])
+    gap = ~measured & has
+    np.testing.assert_array_equal(t["NEE_PERNN_f"].to_numpy()[gap], net[gap])
+    fallback = ~measured & ~has
+    np.testing.assert_array_equal(
+        t["NEE_PERNN_f"].to_numpy()[fallback], t["NEE_f"].to_numpy()[fallback]
+    )
+    # PENN: NEE is the light-response block's two terms, no residual
+    np.testing.assert_allclose(net, t["RECO_PERNN_DT"] - t["GPP_PERNN_DT"], atol=1e-4)
+    assert (t["RECO_PERNN_DT"].to_numpy()[has] > 0).all()
+    # seed 0 is the physics outside the gap (relative factors start at 1): close to the
+    # partitioning's own NEE, which blends the neighbouring windows' predictions where the
+    # network blends their parameters
+    seed0 = gfd.load_day_model(tmp_path / "penn_gap" / "seed_0")
+    alone = gfd.day_model_fill(
+        seed0, *_clean_and_drivers(files, t), _dt_context(files, t), True
+    ).nee_mean
+    dt = (t["RECO_DT"] - t["GPP_DT"]).to_numpy()
+    ok = np.isfinite(alone)
+    assert np.corrcoef(alone[ok], dt[ok])[0, 1] > 0.98
+    assert np.median(np.abs(alone[ok] - dt[ok])) < 0.1 * np.median(np.abs(dt[ok]))
+    # annual sums: recomputed from the written CSV; the seeds' spread is the uncertainty
+    written = gf.write_outputs(res, tmp_path / "tw3.csv", 30)
+    csv = pd.read_csv(written["csv"], na_values=[-9999])
+    row = res.annual.iloc[0]
+    for col in ("NEE_PERNN_f", "RECO_PERNN_DT", "GPP_PERNN_DT"):
+        assert math.isclose(row[f"{col}_gC"], csv[col].sum() * HALF_HOUR_G, rel_tol=1e-6), col
+    assert row["NEE_PERNN_f_sd_gC"] > 0
+    md = written["summary"].read_text()
+    assert "## Full-day network" in md and "penn_gap" in md
+    assert f"{row['NEE_PERNN_f_gC']:.0f} ± {row['NEE_PERNN_f_sd_gC']:.1f}" in md
+
+
+def _clean_and_drivers(files: dict[str, Path], t: pd.DataFrame) -> tuple[pd.DataFrame, ...]:
+    """The cut's clean table and its drivers as gapfill filled them (its output columns)."""
+    from pernn.flux import clean as clean_mod
+    from pernn.flux.readers import read_flux_file
+
+    s = gf.GapfillSettings.from_params()
+    spec = site("ameriflux_base")
+    path = files["ameriflux_base"]
+    table = read_flux_file(path, spec.site_id, spec.site_config(path), s.ingest)
+    clean, _ = clean_mod.clean_table(table, s.clean, 30, "x")
+    drivers = clean.copy()
+    for name, col in gf.DRIVERS.items():
+        drivers[col] = t[f"{name}_f"].to_numpy()
+    return clean, drivers, (t["RECO_DT"] - t["GPP_DT"]).to_numpy()
+
+
+def _dt_context(
+    files: dict[str, Path], t: pd.DataFrame
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The cut's daytime windows at each half hour, partitioned as gapfill partitions it."""
+    from pernn.flux import daytime
+    from pernn.nee.fullday_model import interpolated_window
+
+    _, drivers, _ = _clean_and_drivers(files, t)
+    drivers[daytime.NEE_SD] = t["NEE_fsd"].to_numpy()
+    spec = site("ameriflux_base")
+    res = daytime.partition_daytime(
+        drivers, spec.meta(), gf.GapfillSettings.from_params().daytime_cfg, "x"
+    )
+    return interpolated_window(res.table, res.windows)
+
+
+def test_a_static_full_day_network_needs_no_daytime_partitioning(
+    files: dict[str, Path], amf: gf.GapfillResult, settings: gf.GapfillSettings, tmp_path: Path
+) -> None:
+    from pernn.nee import gapfill_day as gfd
+
+    model = gfd.load_day_model(tiny_day_model(tmp_path, "pernn_day", seeds=1))
+    res = run(files["ameriflux_base"], site("ameriflux_base"), settings, day_model=model)
+    t = res.table
+    assert np.isfinite(t["NEE_PERNN"]).all() and np.isfinite(t["NEE_PERNN_f"]).all()
+    assert "NEE_PERNN_f_sd_gC" in res.annual and np.isnan(res.annual["NEE_PERNN_f_sd_gC"]).all()
+    pd.testing.assert_frame_equal(
+        t.drop(columns=["NEE_PERNN", "NEE_PERNN_f", "RECO_PERNN_DT", "GPP_PERNN_DT"]), amf.table
+    )
+
+
+def test_a_full_day_network_that_cannot_run_is_a_clear_error(
+    files: dict[str, Path], settings: gf.GapfillSettings, tmp_path: Path
+) -> None:
+    from pernn.nee import gapfill_day as gfd
+
+    gap = gfd.load_day_model(tiny_day_model(tmp_path, "penn_gap", seeds=1))
+    spec = site("ameriflux_base")
+    with pytest.raises(ConfigError, match="--daytime"):  # settings: --no-daytime
+        run(files["ameriflux_base"], spec, settings, day_model=gap)
+    res = run(files["ameriflux_base"], spec, settings, day_model=gap, day_model_required=False)
+    assert "NEE_PERNN" not in res.table and "daytime" in res.info["day_model_skipped"]
+    (tmp_path / "mystery").mkdir()
+    with pytest.raises(ConfigError, match="not a full-day network or tree"):
+        gfd.load_day_model(tmp_path / "mystery")
+    (tmp_path / "fcnn_gap").mkdir()
+    with pytest.raises(DataError, match="no trained seed"):
+        gfd.load_day_model(tmp_path / "fcnn_gap")
+    bad = tmp_path / "penn_day" / "seed_0"
+    bad.mkdir(parents=True)
+    (bad / "model.pt").write_text("not a model")
+    with pytest.raises(DataError, match="not a loadable model"):
+        gfd.load_day_model(tmp_path / "penn_day")
+
+
+def test_the_command_adds_the_full_day_networks_columns(
+    files: dict[str, Path], tmp_path: Path
+) -> None:
+    folder = tiny_day_model(tmp_path, "pernn_day", seeds=1)
+    out = tmp_path / "res" / "tw3.csv"
+    flags = [f for f in tw3_flags(out) if f != "--no-day-model"]
+    code, err = cli(str(files["ameriflux_base"]), *flags, "--day-model", str(folder))
+    assert code == 0, err
+    csv = pd.read_csv(out, na_values=[-9999])
+    assert csv["NEE_PERNN_f"].notna().all()
+    assert "NEE_PERNN: `" in out.with_suffix(".md").read_text()
 
 
 # --- the network's Reco ----------------------------------------------------------------------
@@ -583,5 +773,6 @@ def test_progress_logs_one_line_per_step(
     caplog.set_level("INFO", logger="pernn.nee.gapfill")
     gf.run_gapfill(files["reddyproc"], site("reddyproc"), settings, progress_mode="log")
     steps = [r.getMessage() for r in caplog.records if r.getMessage().startswith("gapfill: ")]
-    assert len(steps) == 8 and steps[0].startswith("gapfill: 1/8 read (")
-    assert steps[4].startswith("gapfill: 5/8 MDS of Tair, VPD, Rg and NEE (1 year(s))")
+    assert len(steps) == 9 and steps[0].startswith("gapfill: 1/9 read (")
+    assert steps[4].startswith("gapfill: 5/9 MDS of Tair, VPD, Rg and NEE (1 year(s))")
+    assert steps[7].startswith("gapfill: 8/9 full-day model (none)")
