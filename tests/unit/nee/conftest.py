@@ -25,6 +25,33 @@ def clean():
     return table
 
 
+def small_fullday_params(clean, store: Path, models: list[str], seeds: list[int]) -> dict:
+    """The real params.yaml for stage fullday_nee on the fortnight ``clean``: the split moved
+    inside it (train 7 days, validation 3, test the rest), ``models`` for ``seeds`` with tiny
+    trunks and forests, two epochs, one-day simulated gaps, MLflow in ``store``."""
+    import pandas as pd
+
+    params = copy.deepcopy(load_params())
+    params["tracking"] = {"uri": f"sqlite:///{store / 'mlflow.db'}", "enabled": True}
+    first = clean[schema.TIMESTAMP_START].iloc[0].normalize()
+    params["flux_sites"]["US-Tw3"]["split"].update(
+        train_start=None,
+        val_start=str((first + pd.Timedelta(days=7)).date()),
+        test_start=str((first + pd.Timedelta(days=10)).date()),
+        test_end=None,
+    )
+    section = params["nee_fullday"]
+    section["train"].update(models=list(models), seeds=list(seeds), max_epochs=2)
+    for entry in section["nets"].values():
+        entry["net"]["encoder"]["hidden"] = [8]
+    for entry in section["trees"].values():
+        entry["params"] = {"n_estimators": 20}
+    # the gap-conditioned networks' simulated gaps: one-day gaps fit in the short splits
+    params["nee_gaps"].update(lengths_days={"1d": 1}, counts={"1d": 2})
+    section["gap_training"] = {"replicates": 1, "seed": 3}
+    return params
+
+
 @pytest.fixture(scope="session")
 def processed_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("processed")

@@ -15,34 +15,19 @@ from pernn import io, schema
 from pernn.errors import ConfigError, DataError
 from pernn.flux.daytime import C_G_PER_UMOL
 from pernn.nee import annual as an
+from tests.unit.nee.conftest import small_fullday_params
 
 
 @pytest.fixture(scope="module")
 def trained(clean, tmp_path_factory):
     """fullday_nee on the fortnight (split moved inside it), two seeds of a static PERNN, an
     FCNN and a gap-conditioned PENN; the fortnight's year summed over all three splits."""
-    from pernn.config import load_params
     from pernn.nee import fullday as fd
 
     tmp = tmp_path_factory.mktemp("annual")
-    params = copy.deepcopy(load_params())
-    params["tracking"] = {"uri": f"sqlite:///{tmp / 'mlflow.db'}", "enabled": True}
+    models = ["pernn_day", "fcnn_day", "rf_day", "penn_gap", "xgb_gap"]
+    params = small_fullday_params(clean, tmp, models, seeds=[0, 1])
     first = clean[schema.TIMESTAMP_START].iloc[0].normalize()
-    params["flux_sites"]["US-Tw3"]["split"].update(
-        train_start=None,
-        val_start=str((first + pd.Timedelta(days=7)).date()),
-        test_start=str((first + pd.Timedelta(days=10)).date()),
-        test_end=None,
-    )
-    section = params["nee_fullday"]
-    section["train"].update(models=["pernn_day", "fcnn_day", "rf_day", "penn_gap", "xgb_gap"])
-    section["train"].update(seeds=[0, 1], max_epochs=2)
-    for entry in section["nets"].values():
-        entry["net"]["encoder"]["hidden"] = [8]
-    for entry in section["trees"].values():
-        entry["params"] = {"n_estimators": 20}
-    params["nee_gaps"].update(lengths_days={"1d": 1}, counts={"1d": 2})
-    section["gap_training"] = {"replicates": 1, "seed": 3}
     params["nee_annual"] = {"splits": ["train", "val", "test"]}
     start = first + pd.Timedelta(days=11)
     gaps = pd.DataFrame(

@@ -11,6 +11,7 @@ from pernn import io, schema
 from pernn.errors import ConfigError, DataError
 from pernn.flux.daytime import DaytimeConfig
 from pernn.nee import fullday as fd
+from tests.unit.nee.conftest import small_fullday_params
 
 
 def _gaps(table: pd.DataFrame, days=(5, 8), length_days=1.0) -> pd.DataFrame:
@@ -152,35 +153,14 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     """The stage with networks on the fortnight (split moved inside it: train, validation and
     test days): PERNN with the lasslop block and an FCNN, Phase I on the windowed parameters,
     MLflow runs per seed, saved models that load, scores on the same points as MDS."""
-    import copy
 
     import mlflow
     import yaml
 
-    from pernn.config import load_params
     from pernn.nn.checkpoint import load_model
 
-    params = copy.deepcopy(load_params())
-    params["tracking"] = {"uri": f"sqlite:///{tmp_path / 'mlflow.db'}", "enabled": True}
-    first = clean[schema.TIMESTAMP_START].iloc[0].normalize()
-    split = params["flux_sites"]["US-Tw3"]["split"]
-    split.update(
-        train_start=None,
-        val_start=str((first + pd.Timedelta(days=7)).date()),
-        test_start=str((first + pd.Timedelta(days=10)).date()),
-        test_end=None,
-    )
-    section = params["nee_fullday"]
-    train = section["train"]
     models = ["pernn_day", "pinn_day", "fcnn_day", "xgb_day", "pernn_gap", "xgb_gap"]
-    train.update(models=models, seeds=[0], max_epochs=2)
-    for entry in section["nets"].values():
-        entry["net"]["encoder"]["hidden"] = [8]
-    for entry in section["trees"].values():
-        entry["params"] = {"n_estimators": 20}
-    # the gap-conditioned network's simulated gaps: one-day gaps fit in the short splits
-    params["nee_gaps"].update(lengths_days={"1d": 1}, counts={"1d": 2})
-    section["gap_training"] = {"replicates": 1, "seed": 3}
+    params = small_fullday_params(clean, tmp_path, models, seeds=[0])
     inp = io.write_parquet(clean, tmp_path / "clean.parquet")
     gaps = io.write_parquet(_gaps(clean, days=(11,)), tmp_path / "gaps.parquet")
     out = [tmp_path / "scores.csv", tmp_path / "fullday.json", tmp_path / "fullday.md"]
