@@ -759,7 +759,7 @@ def run_gapfill(
                     distance[rows] = block_distance
                 info["daytime"] = windows
         reco_pernn = None
-        with steps.step(f"{model.name} Reco" if model is not None else "model (none)"):
+        with steps.step(f"{model.name} Reco" if model is not None else "night-time model (none)"):
             if model is not None:
                 feats = add_time_features(drivers, site.latitude, settings.features)
                 # a night-time model: by day its drivers (radiation, hour) are outside what it
