@@ -8,7 +8,7 @@ study: nee-rf_drivers_met-257dd8c4
 metric: val/nee_next_mae
 direction: minimize
 best_trial: 2
-best_value: 1.3490969755524875
+best_value: 1.3490969755524873
 default_value: 1.3602251798486396
 n_complete: 12
 n_pruned: 0
