@@ -24,7 +24,7 @@ import pandas as pd
 
 # leaf keys (last path element) whose values are about the run, not its results
 VOLATILE = re.compile(
-    r"(^|_)(seconds|secs|wall|elapsed|duration|ticks_per_s|per_s|per_second|per_min|run_id|parent_run_id|"
+    r"(^|_)(seconds|secs|wall|elapsed|duration|ticks_per_s|per_s|per_second|per_min|per_minute|run_id|parent_run_id|"
     r"git_commit|commit|started|finished|timestamp|hostname|pid|study)($|_)"
 )
 DEFAULT_GLOBS = (

@@ -82,7 +82,16 @@ def test_pipeline_outputs_do_not_make_the_commit_dirty_but_code_does(repo):
 
 
 @pytest.mark.parametrize(
-    "key", ["seconds", "samples_per_second", "ticks_per_s", "wall_s", "run_id", "git_commit"]
+    "key",
+    [
+        "seconds",
+        "samples_per_second",
+        "trials_per_minute",
+        "ticks_per_s",
+        "wall_s",
+        "run_id",
+        "git_commit",
+    ],
 )
 def test_timing_and_run_keys_are_volatile(key):
     assert repro.VOLATILE.search(key), key
