@@ -458,6 +458,7 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
   fillers: [mds, lasslop]         # lasslop: the daytime partitioning refitted with the gaps hidden
   mds: {}                         # MDS tolerance overrides (as evaluate_nee)
   label_max_days: 4.0             # Phase I labels: the nearest good partitioning window within this
+  night_filler: mds               # the 'hybrid' tables: every filler by day, this one at night (null: none)
   nets:                           # learning block -> light-response parameters -> lasslop block
     pernn_day:
       schedule: physics_encoded

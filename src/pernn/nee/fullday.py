@@ -56,6 +56,8 @@ log = logging.getLogger(__name__)
 
 FILLERS = ("mds", "lasslop")
 PERIODS = ("day", "night", "all")
+# every filler by day, the night filler (nee_fullday.night_filler) at night, on all half hours
+HYBRID = "hybrid"
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,8 @@ class FullDayConfig:
     gap_training: GapTrainingConfig = field(
         default_factory=GapTrainingConfig
     )  # simulated gaps (inputs: gap nets)
+    # the hybrid tables: each filler by day and this one at night (None: no hybrid tables)
+    night_filler: str | None = "mds"
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.fillers if f not in FILLERS]
@@ -95,6 +99,11 @@ class FullDayConfig:
             raise ConfigError(
                 f"params.yaml: nee_fullday.fillers {list(self.fillers)}: expected some of "
                 f"{list(FILLERS)}"
+            )
+        if self.night_filler is not None and self.night_filler not in self.fillers:
+            raise ConfigError(
+                f"params.yaml: nee_fullday.night_filler is {self.night_filler!r}; expected one "
+                f"of nee_fullday.fillers {list(self.fillers)} or null"
             )
         if not self.splits:
             raise ConfigError("params.yaml: nee_fullday.splits is empty; expected e.g. [test]")
@@ -293,20 +302,37 @@ def score_placement(
     day: NDArray[np.bool_],
     fills: Mapping[str, NDArray[np.float64]],
     gaps: Sequence[Gap],
+    night_filler: str | None = None,
 ) -> list[dict[str, Any]]:
     """One row per (filler, period): metrics on the points every filler covers, and each
-    filler's coverage of the measured points."""
+    filler's coverage of the measured points. With ``night_filler`` (a key of ``fills``), also
+    period ``hybrid``: every filler by day and ``night_filler`` at night, on the same points as
+    ``all`` (the filler's day rows and the night filler's night rows of those points)."""
     rows = np.concatenate([np.arange(g.a, g.b) for g in gaps])
     y = observed[rows]
     measured = np.isfinite(y)
     common = measured.copy()
     for p in fills.values():
         common &= np.isfinite(p[rows])
+    is_day = day[rows]
+    periods: tuple[str, ...] = PERIODS
+    if night_filler is not None:
+        if night_filler not in fills:
+            raise ConfigError(
+                f"night filler {night_filler!r} is not among the fills {sorted(fills)}"
+            )
+        periods = (*PERIODS, HYBRID)
     out = []
-    for period in PERIODS:
-        sel = np.ones(len(rows), bool) if period == "all" else (day[rows] == (period == "day"))
+    for period in periods:
+        if period in ("all", HYBRID):
+            sel = np.ones(len(rows), bool)
+        else:
+            sel = is_day == (period == "day")
         for name, p in fills.items():
             pv = p[rows]
+            if period == HYBRID:
+                assert night_filler is not None
+                pv = np.where(is_day, pv, fills[night_filler][rows])
             n_measured = int((measured & sel).sum())
             covered = int((measured & sel & np.isfinite(pv)).sum())
             m = common & sel
@@ -368,7 +394,7 @@ def evaluate_fullday(
             mask[g.a : g.b] = True
         for key, pred in (networks or {}).items():
             fills[key] = np.where(mask, pred, np.nan)
-        for r in score_placement(observed, day, fills, members):
+        for r in score_placement(observed, day, fills, members, cfg.night_filler):
             name, _, seed = r["filler"].partition("@")
             r = {**r, "filler": name, "seed": int(seed) if seed else -1}
             rows.append({"split": split, "label": label, "replicate": rep, **r})
@@ -462,8 +488,21 @@ def report_markdown(summary: pd.DataFrame, meta: Mapping[str, Any]) -> str:
     for split in meta["splits"]:
         part = summary[summary["split"] == split]
         labels = [lab for lab in LENGTH_ORDER if lab in set(part["label"])]
-        for period in PERIODS:
-            lines += [f"## {split} gaps, {period}", ""]
+        present = set(part["period"])
+        for period in [p for p in (*PERIODS, HYBRID) if p in present]:
+            if period == HYBRID:
+                night = meta.get("night_filler") or "the night filler"
+                lines += [
+                    f"## {split} gaps, all half hours: each filler by day, {night} at night",
+                    "",
+                    f"The points of the `all` table; every row takes its filler's values by day "
+                    f"and {night}'s at night (so the {night} row is its `all` row). A filler's "
+                    "daytime strength with the standard night filler: no choice is made here, "
+                    "every filler is shown.",
+                    "",
+                ]
+            else:
+                lines += [f"## {split} gaps, {period}", ""]
             head = "| filler | " + " | ".join(labels) + " |"
             lines += [head, "|" + "---|" * (len(labels) + 1)]
             for filler in meta["fillers"]:
@@ -835,6 +874,7 @@ def _write_outputs(
         "trained": trained,
         "inputs": {name: cfg.inputs_of(name) for name in cfg.networks},
         "gap_physics_val_mae": gap_physics_val_mae,
+        "night_filler": cfg.night_filler,
     }
     io.write_csv(scores, scores_out, index=False, stable_floats=True)
     result = {

@@ -53,7 +53,7 @@ def test_fills_see_no_nee_inside_their_gap_and_every_filler_is_scored_on_the_sam
     gaps = _gaps(clean)
     scores = fd.evaluate_fullday(clean, gaps, fd.FullDayConfig(), DaytimeConfig())
     assert set(scores["filler"]) == {"mds", "lasslop"}
-    assert set(scores["period"]) == {"day", "night", "all"}
+    assert set(scores["period"]) == {"day", "night", "all", "hybrid"}
     for _, grp in scores.groupby(["replicate", "period"]):
         assert grp["n_scored"].nunique() == 1  # the same points for both fillers
         assert (grp["n_scored"] > 0).all()
@@ -64,6 +64,13 @@ def test_fills_see_no_nee_inside_their_gap_and_every_filler_is_scored_on_the_sam
     assert (
         both["n_scored"].to_numpy() == day["n_scored"].to_numpy() + night["n_scored"].to_numpy()
     ).all()
+    # hybrid (nee_fullday.night_filler: mds): the points of 'all'; MDS's row is its 'all' row
+    hybrid = scores[scores["period"] == "hybrid"]
+    assert (hybrid["n_scored"].to_numpy() == both["n_scored"].to_numpy()).all()
+    pd.testing.assert_frame_equal(
+        hybrid[hybrid["filler"] == "mds"].drop(columns="period").reset_index(drop=True),
+        both[both["filler"] == "mds"].drop(columns="period").reset_index(drop=True),
+    )
     assert np.isfinite(scores["mae"]).all()
     # a fill never sees the NEE it fills: a different NEE inside the gaps changes no fill
     indexed = fd.index_gaps(clean, gaps, ["test"])
@@ -112,6 +119,32 @@ def test_equal_points_drop_a_point_for_every_filler_and_coverage_shows_it():
     assert rows[("a", "all")]["n_scored"] == 4 and rows[("a", "all")]["n_measured"] == 5
 
 
+def test_hybrid_takes_each_filler_by_day_and_the_night_filler_at_night():
+    observed = np.array([1.0, 2.0, np.nan, 4.0, 5.0, 6.0])
+    day = np.array([True, True, True, False, False, False])
+    fills = {
+        "a": np.array([1.5, 2.5, 0.0, 4.5, 5.5, 6.5]),
+        "b": np.array([np.nan, 2.0, 0.0, 4.0, 5.0, 9.0]),
+    }
+    gap = fd.Gap("g", "test", 0, "1d", 0, 6)
+    rows = {
+        (r["filler"], r["period"]): r
+        for r in fd.score_placement(observed, day, fills, [gap], night_filler="a")
+    }
+    # the common points: rows 1, 3, 4, 5; b by day (row 1: error 0), a at night (0.5 each)
+    assert rows[("b", "hybrid")]["n_scored"] == 4
+    assert rows[("b", "hybrid")]["mae"] == pytest.approx((0 + 0.5 + 0.5 + 0.5) / 4)
+    assert rows[("b", "hybrid")]["coverage"] == pytest.approx(4 / 5)  # row 0 b gives nothing
+    for key in ("mae", "rmse", "bias", "r2", "n_scored"):
+        assert rows[("a", "hybrid")][key] == rows[("a", "all")][key]
+    without = fd.score_placement(observed, day, fills, [gap])
+    assert {r["period"] for r in without} == {"day", "night", "all"}
+    with pytest.raises(ConfigError, match="night filler 'c'"):
+        fd.score_placement(observed, day, fills, [gap], night_filler="c")
+    with pytest.raises(ConfigError, match="night_filler is 'knn'"):
+        fd.FullDayConfig(night_filler="knn")
+
+
 def test_bad_gaps_and_config_are_refused_with_what_was_expected(clean):
     gaps = _gaps(clean)
     with pytest.raises(DataError, match="missing columns"):
@@ -142,11 +175,12 @@ def test_the_stage_writes_scores_summary_and_report(clean, tmp_path):
     params["nee_fullday"]["train"] = None
     fd.run_fullday(params, inp, gaps, *out)
     scores = pd.read_csv(out[0])
-    assert len(scores) == 2 * 3  # fillers x periods, one placement
+    assert len(scores) == 2 * 4  # fillers x periods (day, night, all, hybrid), one placement
     summary = io.read_json(out[1])
-    assert summary["site"] == "US-Tw3" and len(summary["summary"]) == 6
+    assert summary["site"] == "US-Tw3" and len(summary["summary"]) == 8
     text = out[2].read_text()
     assert "| mds |" in text and "| lasslop |" in text and "## test gaps, night" in text
+    assert "## test gaps, all half hours: each filler by day, mds at night" in text
 
 
 def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_path):
