@@ -466,7 +466,13 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
       net:
         encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
         heads:
-          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: softplus}
+          # relative: parameter = the training site's median window parameter x a bounded
+          # factor (0.14 ... 7.4) that starts at 1 (softplus in physical units died, docs/nee.md)
+          light:
+            outputs: [alpha, beta0, k, rb, e0]
+            block: {hidden: [32], layer: skip}
+            transform: relative
+            priors: &site_priors {alpha: alpha_site, beta0: beta0_site, k: k_site, rb: rb_site, e0: e0_site}
         physics: lasslop
         physics_mode: forward
         residual: {block: {hidden: [32], layer: skip}, source: latent}
@@ -476,7 +482,7 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
       net:
         encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
         heads:
-          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: softplus}
+          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: relative, priors: *site_priors}
         physics: lasslop
         physics_mode: forward
         residual: null
@@ -486,7 +492,7 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
       net:
         encoder: {hidden: [64, 64], layer: plain, norm: false, activation: leaky_relu}
         heads:
-          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: plain, norm: false}, transform: softplus}
+          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: plain, norm: false}, transform: relative, priors: *site_priors}
         physics: lasslop
         physics_mode: forward
         residual: {block: {hidden: [32], layer: plain, norm: false}, source: latent}
@@ -496,7 +502,7 @@ nee_fullday:                      # every half hour of the test gaps, day and ni
       net:
         encoder: {hidden: [64, 64], layer: skip, norm: true, activation: leaky_relu}
         heads:
-          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: softplus}
+          light: {outputs: [alpha, beta0, k, rb, e0], block: {hidden: [32], layer: skip}, transform: relative, priors: *site_priors}
         physics: lasslop
         physics_mode: loss_only
         direct: {outputs: [nee], block: {hidden: [32], layer: skip}}

@@ -32,7 +32,7 @@ import math
 import pickle
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +155,8 @@ class LoadedNet:
     seed: int
     inputs: str
     model: Any  # PhysicsEncodedNet
+    # a static network's site priors (pernn.nee.fullday_model.SITE_PRIORS), saved with it
+    priors: Mapping[str, float] = field(default_factory=dict)
 
 
 def load_networks(
@@ -163,6 +165,7 @@ def load_networks(
     """Every ``models_root/<name>/seed_<k>/model.pt`` (a network) or ``model.joblib`` (a tree)
     of ``names`` (a filler without a saved seed is an error naming the folder)."""
     from pernn.baselines.trees import TreeRegressor
+    from pernn.nee import fullday_model as fm
     from pernn.nn.checkpoint import load_model
 
     out = []
@@ -179,8 +182,14 @@ def load_networks(
                 expected=f"{name}/seed_<k>/model.pt or model.joblib (stage fullday_nee)",
             )
         for f in files:
+            priors: dict[str, float] = {}
+            model: Any
             try:
-                model = TreeRegressor.load(f) if f.suffix == ".joblib" else load_model(f)[0]
+                if f.suffix == ".joblib":
+                    model = TreeRegressor.load(f)
+                else:
+                    model, info = load_model(f)
+                    priors = {str(k): float(v) for k, v in info["meta"].get("priors", {}).items()}
             except (
                 OSError,
                 ValueError,
@@ -190,8 +199,15 @@ def load_networks(
                 pickle.UnpicklingError,
             ) as exc:
                 raise DataError(f, f"not a loadable model: {exc}") from None
+            missing = fm.missing_priors(model, priors)
+            if missing:
+                raise DataError(
+                    f,
+                    f"the network reads the site priors {missing}, which its file does not hold",
+                    expected="meta 'priors' as stage fullday_nee saves them",
+                )
             seed = int(f.parent.name.removeprefix("seed_"))
-            out.append(LoadedNet(name, seed, inputs[name], model))
+            out.append(LoadedNet(name, seed, inputs[name], model, priors))
     return out
 
 
@@ -236,7 +252,7 @@ def filler_outputs(
         pred = {fm.OUTPUT: predict_x(net.model, x)}
     else:
         idx = torch.as_tensor(rows)
-        batch = {k: data.tensors[k][idx] for k in ("x", *fm.CONTEXT)}
+        batch = fm.with_priors({k: data.tensors[k][idx] for k in ("x", *fm.CONTEXT)}, net.priors)
         pred = {
             k: v.numpy().ravel().astype(np.float64)
             for k, v in predict(net.model, batch).items()

@@ -669,7 +669,7 @@ def train_networks(
                 entry.net,
                 net.problem,
                 physics,
-                meta={"name": name, "seed": seed, "study": "fullday"},
+                meta={"name": name, "seed": seed, "study": "fullday", "priors": net.priors},
             )
             io.write_csv(pd.DataFrame(net.history), out / "history.csv", index=False)
             if entry.inputs == "gap":

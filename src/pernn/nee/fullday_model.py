@@ -25,8 +25,9 @@ which nets, seeds, phases), so PERNN, PENN and FCNN variants are configuration.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -71,6 +72,11 @@ LABELS = {
     "rb": "rb_umol_m2_s",
     "e0": "e0_k",
 }
+# A static network's relative head scales the training site's typical light response: each
+# parameter's median over the training rows' Phase I labels, a constant batch key saved with the
+# model (meta ``priors``). A softplus head in physical units died in training (docs/nee.md).
+SITE_PRIORS = {name: f"{name}_site" for name in LABELS}
+STATIC_CONTEXT = (*CONTEXT, *SITE_PRIORS.values())
 
 
 @dataclass(frozen=True)
@@ -172,7 +178,7 @@ class FullDayData:
 
     tensors: dict[str, torch.Tensor]
     split: NDArray[np.object_]
-    context: tuple[str, ...] = CONTEXT
+    context: tuple[str, ...] = STATIC_CONTEXT
 
     def rows(self, name: str, targets: bool = True) -> dict[str, torch.Tensor]:
         mask = self.split == name
@@ -228,6 +234,46 @@ def build_data(
     return FullDayData(tensors, assign_split(clean, split_cfg))
 
 
+def site_priors(data: FullDayData) -> dict[str, float]:
+    """The static networks' priors (:data:`SITE_PRIORS`): each light-response parameter's
+    median over the Phase I labels of the training rows (every training row, measured NEE or
+    not; the validation and test years are not read). A parameter whose median is not positive
+    is refused: a relative head could never move it."""
+    train = data.rows("train", targets=False)
+    out: dict[str, float] = {}
+    for name, key in SITE_PRIORS.items():
+        v = train[name].numpy().astype(np.float64).ravel()
+        v = v[np.isfinite(v)]
+        median = float(np.median(v)) if v.size else math.nan
+        if not median > 0:
+            raise DataError(
+                "<full-day training rows>",
+                f"the Phase I label {name!r} has median {median} over {v.size} labelled rows",
+                column=LABELS[name],
+                expected="a positive median of the daytime partitioning's window parameter "
+                "(the prior a static network's relative head scales)",
+            )
+        out[key] = median
+    return out
+
+
+def with_priors(
+    batch: Mapping[str, torch.Tensor], priors: Mapping[str, float]
+) -> dict[str, torch.Tensor]:
+    """``batch`` with each prior as a constant column (a static network's head reads them)."""
+    n = len(batch["x"])
+    return {
+        **batch,
+        **{k: torch.full((n, 1), float(v), dtype=torch.float32) for k, v in priors.items()},
+    }
+
+
+def missing_priors(model: Any, priors: Mapping[str, float]) -> list[str]:
+    """The site priors ``model`` declares in its context that ``priors`` does not give."""
+    context = getattr(model, "context", ())
+    return [k for k in SITE_PRIORS.values() if k in context and k not in priors]
+
+
 def _stats(t: torch.Tensor) -> Stats:
     v = t.numpy().astype(np.float64)
     if v.ndim == 1:
@@ -261,6 +307,7 @@ class TrainedDayNet:
     problem: ProblemSpec
     history: list[dict[str, Any]]
     val_mae: float
+    priors: dict[str, float] = field(default_factory=dict)  # static networks: SITE_PRIORS
 
 
 def train_net(
@@ -273,7 +320,9 @@ def train_net(
 ) -> TrainedDayNet:
     """Build and train one network through the phases of its schedule (the core trainer;
     model selection on the validation rows)."""
-    train, val = data.rows("train"), data.rows("val")
+    priors = site_priors(data) if entry.inputs == "drivers" else {}
+    train = with_priors(data.rows("train"), priors)
+    val = with_priors(data.rows("val"), priors)
     if len(train[OUTPUT]) == 0 or len(val[OUTPUT]) == 0:
         raise DataError(
             "<full-day table>",
@@ -312,12 +361,12 @@ def train_net(
         len(train[OUTPUT]),
         len(val[OUTPUT]),
     )
-    return TrainedDayNet(name, seed, trained.model, problem, trained.result.history, mae)
+    return TrainedDayNet(name, seed, trained.model, problem, trained.result.history, mae, priors)
 
 
 def predict_all(net: TrainedDayNet, data: FullDayData) -> NDArray[np.float64]:
     """The network's NEE at every row (static: from that row's drivers only)."""
-    out = predict(net.model, data.tensors)
+    out = predict(net.model, with_priors(data.tensors, net.priors))
     return out[OUTPUT].numpy().ravel().astype(np.float64)
 
 

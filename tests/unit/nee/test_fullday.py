@@ -217,6 +217,12 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     model, info = load_model(tmp_path / "models" / "pernn_day" / "seed_0" / "model.pt")
     assert info["meta"]["study"] == "fullday" and model.physics is not None
     assert type(model.physics).__name__ == "LasslopNEE"
+    # a static network scales the training site's median parameters, saved with it
+    from pernn.nee.fullday_model import SITE_PRIORS
+
+    assert model.heads["light"].priors == tuple(SITE_PRIORS.values())
+    assert set(info["meta"]["priors"]) == set(SITE_PRIORS.values())
+    assert all(v > 0 for v in info["meta"]["priors"].values())
     pinn, _ = load_model(tmp_path / "models" / "pinn_day" / "seed_0" / "model.pt")
     assert pinn.physics_mode == "loss_only" and pinn.direct is not None  # physics in the loss
     # the gap-conditioned PERNN: drivers + the refit outside the gap, relative heads
@@ -254,3 +260,59 @@ def test_the_physics_priors_interpolate_the_neighbouring_windows_as_the_fill_doe
     assert params["alpha"][192] == pytest.approx(2.0)  # halfway
     assert params["e0"][479] == 3.0  # after the last fitted window (the unconverged ignored)
     assert days[192] == pytest.approx(2.0) and days[96] == 0.0
+
+
+def _static_data(labels_train: dict, labels_val: dict, n: int = 6):
+    """FullDayData of ``n`` training and ``n`` validation rows with the given Phase I labels."""
+    import torch
+
+    from pernn.nee import fullday_model as fm
+
+    def col(train_v, val_v):
+        v = np.r_[np.full(n, train_v, dtype=np.float32), np.full(n, val_v, dtype=np.float32)]
+        return torch.as_tensor(v).reshape(-1, 1)
+
+    g = torch.Generator().manual_seed(0)
+    tensors = {
+        "x": torch.rand(2 * n, len(fm.INPUTS), generator=g),
+        "rg": col(500.0, 500.0),
+        "vpd": col(15.0, 15.0),
+        "ta_k": col(293.15, 293.15),
+        fm.OUTPUT: col(-5.0, -5.0),
+        **{k: col(labels_train[k], labels_val[k]) for k in fm.LABELS},
+    }
+    split = np.array(["train"] * n + ["val"] * n, dtype=object)
+    return fm.FullDayData(tensors, split)
+
+
+def test_a_static_network_starts_at_the_training_sites_median_parameters():
+    """site_priors: the median of the training rows' labels only (the validation year is not
+    read); a static PERNN's relative heads start exactly there (softplus in physical units died
+    in training, docs/nee.md), and a non-positive median is refused naming the label."""
+    import torch
+
+    from pernn.config import from_dict, get_section, load_params
+    from pernn.nee import fullday_model as fm
+    from pernn.nn.registry import build_model
+
+    train = {"alpha": 0.04, "beta0": 25.0, "k": 0.03, "rb": 2.5, "e0": 140.0}
+    val = {"alpha": 9.0, "beta0": 900.0, "k": 9.0, "rb": 90.0, "e0": 900.0}
+    data = _static_data(train, val)
+    data.tensors["k"][0] = float("nan")  # an unlabelled row does not count
+    priors = fm.site_priors(data)
+    assert priors == pytest.approx({fm.SITE_PRIORS[k]: v for k, v in train.items()}, rel=1e-6)
+    params = load_params()
+    full = from_dict(fd.FullDayConfig, dict(get_section(params, "nee_fullday")), where="x")
+    entry = full.nets["pernn_day"]
+    assert entry.net.heads["light"].transform == "relative"
+    problem = fm.problem_spec(data.rows("train"), data.context)
+    model = build_model(entry.net, problem, params["physics"]).eval()
+    with torch.no_grad():
+        out = model(fm.with_priors(data.rows("val"), priors))
+    for name, key in fm.SITE_PRIORS.items():
+        assert torch.allclose(out[name], torch.full_like(out[name], priors[key]))
+    with pytest.raises(KeyError):  # the head reads its priors from the batch
+        model(data.rows("val"))
+    bad = _static_data({**train, "k": 0.0}, val)
+    with pytest.raises(DataError, match="k_hpa"):
+        fm.site_priors(bad)

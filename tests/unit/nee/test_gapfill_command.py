@@ -418,6 +418,9 @@ DAY_STATS = {
 }  # fmt: skip
 
 
+SITE_PRIOR_VALUES = {"alpha": 0.05, "beta0": 20.0, "k": 0.05, "rb": 3.0, "e0": 150.0}
+
+
 def tiny_day_model(root: Path, name: str, seeds: int = 2, nudge: float = 0.0) -> Path:
     """Real networks of the ``nee_fullday.nets.<name>`` entry (untrained: random trunks),
     saved as stage fullday_nee saves them. A relative head starts as its priors (the
@@ -439,8 +442,11 @@ def tiny_day_model(root: Path, name: str, seeds: int = 2, nudge: float = 0.0) ->
         },
         variables={k: Stats((1.0,), (1.0,)) for k in ("nee", *fm.LABELS)},
         output="nee",
-        context=fg.CONTEXT if entry.inputs == "gap" else fm.CONTEXT,
+        context=fg.CONTEXT if entry.inputs == "gap" else fm.STATIC_CONTEXT,
     )
+    # a static network's site priors, saved in its meta as the stage saves them
+    static = entry.inputs != "gap"
+    priors = {fm.SITE_PRIORS[k]: v for k, v in SITE_PRIOR_VALUES.items()} if static else {}
     folder = root / name
     for seed in range(seeds):
         torch.manual_seed(seed)
@@ -452,7 +458,7 @@ def tiny_day_model(root: Path, name: str, seeds: int = 2, nudge: float = 0.0) ->
         net.eval()
         save_model(
             net, folder / f"seed_{seed}" / "model.pt", entry.net, problem, params["physics"],
-            meta={"name": name, "seed": seed, "study": "fullday"},
+            meta={"name": name, "seed": seed, "study": "fullday", "priors": priors},
         )  # fmt: skip
     return folder
 
@@ -579,6 +585,14 @@ def test_a_full_day_network_that_cannot_run_is_a_clear_error(
     (bad / "model.pt").write_text("not a model")
     with pytest.raises(DataError, match="not a loadable model"):
         gfd.load_day_model(tmp_path / "penn_day")
+    # a static network that reads the site priors, saved without them
+    folder = tiny_day_model(tmp_path / "nopriors", "pernn_day", seeds=1)
+    f = folder / "seed_0" / "model.pt"
+    payload = torch.load(f, weights_only=True)
+    del payload["meta"]["priors"]
+    torch.save(payload, f)
+    with pytest.raises(DataError, match="site priors"):
+        gfd.load_day_model(folder)
 
 
 def test_the_command_adds_the_full_day_networks_columns(
