@@ -182,14 +182,14 @@ def load_networks(
                 expected=f"{name}/seed_<k>/model.pt or model.joblib (stage fullday_nee)",
             )
         for f in files:
-            priors: dict[str, float] = {}
+            saved: Any = {}
             model: Any
             try:
                 if f.suffix == ".joblib":
                     model = TreeRegressor.load(f)
                 else:
                     model, info = load_model(f)
-                    priors = {str(k): float(v) for k, v in info["meta"].get("priors", {}).items()}
+                    saved = info["meta"].get("priors", {})
             except (
                 OSError,
                 ValueError,
@@ -199,6 +199,7 @@ def load_networks(
                 pickle.UnpicklingError,
             ) as exc:
                 raise DataError(f, f"not a loadable model: {exc}") from None
+            priors = fm.checked_priors(saved, str(f))
             missing = fm.missing_priors(model, priors)
             if missing:
                 raise DataError(

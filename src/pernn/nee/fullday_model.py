@@ -257,6 +257,35 @@ def site_priors(data: FullDayData) -> dict[str, float]:
     return out
 
 
+def reads_site_priors(net: NeuralModelConfig) -> bool:
+    """Whether a head of ``net`` scales a site prior (a relative static network)."""
+    keys = set(SITE_PRIORS.values())
+    return any(keys & set(hc.priors.values()) for hc in net.heads.values())
+
+
+def checked_priors(priors: Any, where: str) -> dict[str, float]:
+    """A saved ``priors`` mapping (key -> value), each a finite positive number, or a
+    :class:`~pernn.errors.DataError` naming ``where`` and the key."""
+    if not isinstance(priors, Mapping):
+        raise DataError(
+            where, f"meta 'priors' is {type(priors).__name__}", expected="a mapping key -> value"
+        )
+    out: dict[str, float] = {}
+    for key, value in priors.items():
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            v = math.nan
+        if not (math.isfinite(v) and v > 0):
+            raise DataError(
+                where,
+                f"meta 'priors' has {key}: {value!r}",
+                expected="a finite positive parameter value (the training site's median)",
+            )
+        out[str(key)] = v
+    return out
+
+
 def with_priors(
     batch: Mapping[str, torch.Tensor], priors: Mapping[str, float]
 ) -> dict[str, torch.Tensor]:
@@ -269,9 +298,10 @@ def with_priors(
 
 
 def missing_priors(model: Any, priors: Mapping[str, float]) -> list[str]:
-    """The site priors ``model`` declares in its context that ``priors`` does not give."""
-    context = getattr(model, "context", ())
-    return [k for k in SITE_PRIORS.values() if k in context and k not in priors]
+    """The site priors a head of ``model`` reads that ``priors`` does not give."""
+    heads = getattr(model, "heads", None)
+    read = {k for h in (heads.values() if heads is not None else ()) for k in h.priors}
+    return [k for k in SITE_PRIORS.values() if k in read and k not in priors]
 
 
 def _stats(t: torch.Tensor) -> Stats:
@@ -320,7 +350,9 @@ def train_net(
 ) -> TrainedDayNet:
     """Build and train one network through the phases of its schedule (the core trainer;
     model selection on the validation rows)."""
-    priors = site_priors(data) if entry.inputs == "drivers" else {}
+    priors = (
+        site_priors(data) if entry.inputs == "drivers" and reads_site_priors(entry.net) else {}
+    )
     train = with_priors(data.rows("train"), priors)
     val = with_priors(data.rows("val"), priors)
     if len(train[OUTPUT]) == 0 or len(val[OUTPUT]) == 0:

@@ -223,6 +223,8 @@ def test_full_day_networks_train_on_the_split_and_fill_the_test_gaps(clean, tmp_
     assert model.heads["light"].priors == tuple(SITE_PRIORS.values())
     assert set(info["meta"]["priors"]) == set(SITE_PRIORS.values())
     assert all(v > 0 for v in info["meta"]["priors"].values())
+    _, fcnn_info = load_model(tmp_path / "models" / "fcnn_day" / "seed_0" / "model.pt")
+    assert fcnn_info["meta"]["priors"] == {}  # no head: no priors
     pinn, _ = load_model(tmp_path / "models" / "pinn_day" / "seed_0" / "model.pt")
     assert pinn.physics_mode == "loss_only" and pinn.direct is not None  # physics in the loss
     # the gap-conditioned PERNN: drivers + the refit outside the gap, relative heads
@@ -299,6 +301,10 @@ def test_a_static_network_starts_at_the_training_sites_median_parameters():
     val = {"alpha": 9.0, "beta0": 900.0, "k": 9.0, "rb": 90.0, "e0": 900.0}
     data = _static_data(train, val)
     data.tensors["k"][0] = float("nan")  # an unlabelled row does not count
+    # rows without measured NEE count: 4 of the 6 training rows, with another alpha
+    data.tensors[fm.OUTPUT][:4] = float("nan")
+    data.tensors["alpha"][:4] = 0.06
+    train = {**train, "alpha": 0.06}
     priors = fm.site_priors(data)
     assert priors == pytest.approx({fm.SITE_PRIORS[k]: v for k, v in train.items()}, rel=1e-6)
     params = load_params()
@@ -316,3 +322,69 @@ def test_a_static_network_starts_at_the_training_sites_median_parameters():
     bad = _static_data({**train, "k": 0.0}, val)
     with pytest.raises(DataError, match="k_hpa"):
         fm.site_priors(bad)
+
+
+def test_saved_static_networks_load_with_their_priors_and_old_ones_without(tmp_path):
+    """load_networks: a relative static network's saved priors come back and predict as in
+    training; a network saved before the priors (softplus heads, no meta priors) and one
+    without heads (FCNN) load without; bad saved priors are an error naming the file."""
+    import dataclasses
+
+    import torch
+
+    from pernn.config import from_dict, get_section, load_params
+    from pernn.nee import fullday_model as fm
+    from pernn.nee.annual import filler_outputs, load_networks
+    from pernn.nn.checkpoint import save_model
+    from pernn.nn.registry import build_model
+
+    train = {"alpha": 0.04, "beta0": 25.0, "k": 0.03, "rb": 2.5, "e0": 140.0}
+    data = _static_data(train, train)
+    params = load_params()
+    full = from_dict(fd.FullDayConfig, dict(get_section(params, "nee_fullday")), where="x")
+    old_head = dataclasses.replace(
+        full.nets["pernn_day"].net.heads["light"], transform="softplus", priors={}
+    )
+    nets = {
+        "pernn_day": (full.nets["pernn_day"].net, fm.site_priors(data), data.context),
+        "fcnn_day": (full.nets["fcnn_day"].net, {}, data.context),
+        "penn_day": (
+            dataclasses.replace(full.nets["penn_day"].net, heads={"light": old_head}),
+            {},
+            fm.CONTEXT,
+        ),
+    }
+    assert fm.reads_site_priors(nets["pernn_day"][0]) and not fm.reads_site_priors(
+        nets["fcnn_day"][0]
+    )
+    expected = {}
+    for name, (net, priors, context) in nets.items():
+        problem = fm.problem_spec(data.rows("train"), context)
+        torch.manual_seed(0)
+        model = build_model(net, problem, params["physics"]).eval()
+        with torch.no_grad():
+            expected[name] = model(fm.with_priors(data.tensors, priors))["nee"].numpy().ravel()
+        meta = {"name": name, "seed": 0, "study": "fullday"}
+        if name != "penn_day":  # saved before the priors: no key at all
+            meta["priors"] = priors
+        save_model(
+            model,
+            tmp_path / name / "seed_0" / "model.pt",
+            net,
+            problem,
+            params["physics"],
+            meta=meta,
+        )
+    loaded = load_networks(tmp_path, list(nets), dict.fromkeys(nets, "drivers"))
+    rows = np.arange(len(data.split), dtype=np.int64)
+    for net in loaded:
+        assert dict(net.priors) == pytest.approx(nets[net.name][1])
+        fill, _, _ = filler_outputs(net, data, None, rows)
+        np.testing.assert_allclose(fill, expected[net.name], rtol=1e-6)
+    f = tmp_path / "pernn_day" / "seed_0" / "model.pt"
+    payload = torch.load(f, weights_only=True)
+    for bad in ({"alpha_site": -1.0}, {"alpha_site": float("nan")}, "0.04"):
+        payload["meta"]["priors"] = bad
+        torch.save(payload, f)
+        with pytest.raises(DataError, match="priors"):
+            load_networks(tmp_path, ["pernn_day"], {"pernn_day": "drivers"})
