@@ -5,8 +5,11 @@ PINN, PENN, PERNN, with plain or skip layers, batch norm in eval mode) into a
 :class:`NumpyNet`: the normalisers, every linear layer, batch norm as a per-feature affine map,
 the activations, the heads' output transforms and the pure-pursuit physics, evaluated with
 numpy in float32. It gives the torch model's outputs (a test checks it to 1e-5) at a fraction of
-the per-tick cost (batch of one: ~20-60 µs instead of ~150-300 µs), and the live evaluation then
-needs no torch at all. :meth:`NumpyNet.save` / :meth:`NumpyNet.load` keep it in one ``.npz``
+the per-tick cost (batch of one, ``benchmarks/steering_policy.py``), and the live evaluation then
+needs no torch at all. Its matrix products run in numpy's own loops (:func:`matmul`), not in
+BLAS: the OpenBLAS kernel depends on the processor and on ``OPENBLAS_CORETYPE``, and a different
+kernel's last bits become different laps once a live episode has amplified them.
+:meth:`NumpyNet.save` / :meth:`NumpyNet.load` keep it in one ``.npz``
 (arrays plus a JSON spec, loaded without pickle).
 """
 
@@ -52,18 +55,25 @@ def _act_any(name: str, x: Array) -> NDArray[Any]:
     raise ValueError(f"activation {name!r} is not exported")
 
 
+def matmul(x: Array, w: Array) -> Array:
+    """``x @ w`` in numpy's own loops (``einsum``), not through BLAS: OpenBLAS picks its kernel
+    per processor (``OPENBLAS_CORETYPE`` changes it), and a kernel with another summation order
+    gives other last bits, which the live episodes amplify into other laps."""
+    return np.einsum("...j,jk->...k", x, w)
+
+
 def run_ops(ops: Sequence[Op], x: Array) -> Array:
     for op in ops:
         kind = op[0]
         if kind == "linear":
-            x = x @ op[1] + op[2]
+            x = matmul(x, op[1]) + op[2]
         elif kind == "affine":
             x = x * op[1] + op[2]
         elif kind == "act":
             x = _act(op[1], x)
         elif kind == "skip":  # ("skip", mode, W, b, norm_ops, act, proj_ops)
             _, mode, w, b, norm_ops, act, proj_ops = op
-            h = x @ w + b
+            h = matmul(x, w) + b
             a = _act(act, run_ops(norm_ops, h))
             x = (
                 run_ops(proj_ops, np.concatenate([h, a], axis=-1))

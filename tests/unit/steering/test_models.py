@@ -201,3 +201,52 @@ def test_live_policy_reads_the_configured_features_from_the_scr_row():
     assert steer(Observation(values)) == pytest.approx(want, rel=1e-5, abs=1e-6)
     assert set(steer.last) >= {"steer", "theta", "lookahead"}
     assert steer.idx[:36].tolist() == list(range(8, 44))  # opponents first, as the authors
+
+
+TWIN_PROBE = """
+import hashlib, sys
+import numpy as np
+import pernn  # noqa: F401
+from pernn.steering.policy import NumpyNet
+
+net = NumpyNet.load(sys.argv[1])
+x = np.random.default_rng(3).uniform(0.0, 200.0, size=(256, net.n_inputs)).astype(np.float32)
+h = hashlib.sha256()
+for n in (1, 256):  # one tick as the live policy runs, and a batch
+    out = net.forward(x[:n])
+    for k in sorted(out):
+        h.update(np.ascontiguousarray(out[k]).tobytes())
+print(h.hexdigest())
+"""
+
+
+@pytest.mark.parametrize("name", ["fcnn_medium", "pernn"])
+def test_the_live_policy_gives_the_same_bits_whatever_blas_kernel_the_host_picks(name, tmp_path):
+    """The numpy twin drives every live episode, which amplifies last bits into other laps: its
+    matrix products run in numpy's own loops, so OPENBLAS_CORETYPE (which a host may set, and
+    which changed the twin's float32 outputs in the 7th digit through BLAS) changes nothing."""
+    import os
+    import subprocess
+    import sys
+
+    torch.manual_seed(2)
+    model = build_model(ENTRIES[name].net, problem(), PHYSICS).eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+    path = export(model).save(tmp_path / "policy.npz")
+    hashes = {}
+    for core in (None, "Prescott", "Sandybridge"):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        if core:
+            env["OPENBLAS_CORETYPE"] = core
+        out = subprocess.run(
+            [sys.executable, "-c", TWIN_PROBE, str(path)],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=120,
+        )
+        hashes[core] = out.stdout.strip().splitlines()[-1]
+    assert len(set(hashes.values())) == 1, hashes
