@@ -15,7 +15,7 @@ import json
 import math
 import re
 import subprocess
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -160,6 +160,7 @@ def files(repo: Path, globs: Iterable[str] = DEFAULT_GLOBS, ref: str | None = No
     out = set()
     for g in globs:
         out |= {str(p.relative_to(repo)) for p in repo.glob(g) if p.is_file()}
+    out -= ignored(repo, sorted(out))  # outputs git never holds (DVC-cached): nothing to compare
     if ref is not None:
         proc = subprocess.run(
             ["git", "-C", str(repo), "ls-tree", "-r", "--name-only", ref],
@@ -169,6 +170,21 @@ def files(repo: Path, globs: Iterable[str] = DEFAULT_GLOBS, ref: str | None = No
         )
         out |= {f for f in proc.stdout.splitlines() if any(_matches(f, g) for g in globs)}
     return sorted(out)
+
+
+def ignored(repo: Path, paths: Sequence[str]) -> set[str]:
+    """The ``paths`` git ignores and does not track (``git check-ignore``): e.g. a metric file
+    kept in the DVC cache instead of git."""
+    if not paths:
+        return set()
+    proc = subprocess.run(
+        ["git", "-C", str(repo), "check-ignore", "--stdin"],
+        input="\n".join(paths),
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    return set(proc.stdout.splitlines())
 
 
 def check(

@@ -65,6 +65,15 @@ def test_missing_and_new_files_are_named(repo):
     assert res["reports/nee/t.csv"].status == "missing"  # committed, no longer written
 
 
+def test_files_git_ignores_are_not_compared(repo):
+    (repo / ".gitignore").write_text("/metrics/cached.json\n")
+    (repo / "metrics" / "cached.json").write_text(json.dumps({"mae": 1.0}))
+    (repo / "metrics" / "fresh.json").write_text(json.dumps({"mae": 1.0}))
+    res = _status(repo)
+    assert "metrics/cached.json" not in res  # a DVC-cached output: git holds no copy
+    assert res["metrics/fresh.json"].status == "new"  # not ignored: named
+
+
 def test_pipeline_outputs_do_not_make_the_commit_dirty_but_code_does(repo):
     from pernn.tracking import git_commit
 
