@@ -928,17 +928,68 @@ stages:
       - metrics/nee/annual.json:
           cache: false
 
+  nee_sites:                      # the gap-filling study on each further site (params nee_sites)
+    foreach: ${nee_sites}
+    do:
+      cmd: >-
+        ${python} pipelines/nee_sites.py ${key} results/nee_sites/${key}
+        metrics/nee/sites/${key}.json
+      deps:
+        - pipelines/nee_sites.py
+        - src/pernn/nee/sites.py
+        - src/pernn/nee/stages.py   # the chain's modules (not the report: editing it reruns
+        - src/pernn/nee/config.py   # only report_nee)
+        - src/pernn/nee/data.py
+        - src/pernn/nee/train.py
+        - src/pernn/nee/export.py
+        - src/pernn/nee/evaluate.py
+        - src/pernn/nee/gaps.py
+        - src/pernn/nee/predictors.py
+        - src/pernn/nee/record.py
+        - src/pernn/nee/scoring.py
+        - src/pernn/nee/scoring_stages.py
+        - src/pernn/nn
+        - src/pernn/train
+        - src/pernn/overrides.py
+        - src/pernn/metrics.py
+        - src/pernn/baselines/mds.py
+        - src/pernn/baselines/trees.py
+        - data/processed/flux/${key}/model_table.parquet
+        - data/processed/flux/${key}/train.parquet
+        - data/processed/flux/${key}/val.parquet
+        - data/processed/flux/${key}/test.parquet
+      params:
+        - nee_sites.${key}
+        - nee_data.features
+        - nee_data.feature_sets
+        - nee_models
+        - physics
+        - train_nee                 # its models and seeds are the main site's: the site sets its own
+        - nee_gaps
+        - evaluate_nee
+        - nee_record.folds
+        - nee_record.seeds
+        - nee_record.holdout_fraction
+        - nee_record.holdout_seed
+        - nee_record.label_margin_days
+      outs:
+        - results/nee_sites/${key}
+      metrics:
+        - metrics/nee/sites/${key}.json:
+            cache: false
+
   report_nee:
     cmd: >-
       ${python} pipelines/report_nee.py --metrics metrics/nee --results results/nee
       --models models/nee --gaps data/processed/nee/gaps.parquet --out reports/nee.md
-      --figures reports/nee --summary reports/nee_summary.json
+      --figures reports/nee --summary reports/nee_summary.json --sites results/nee_sites
     deps:
       - pipelines/report_nee.py
       - src/pernn/nee/scoring_stages.py
       - src/pernn/nee/report.py
       - src/pernn/nee/record.py
       - src/pernn/nee/paper.py
+      - src/pernn/nee/sites.py
       - src/pernn/nee/stages.py
       - src/pernn/report.py
       - src/pernn/metrics.py
@@ -950,8 +1001,10 @@ stages:
       - results/nee
       - models/nee
       - data/processed/nee/gaps.parquet
+      - results/nee_sites           # every nee_sites@<site> output
     params:
       - report_nee
+      - nee_sites
       - train_nee.models
       - evaluate_nee.calibration_days
     outs:

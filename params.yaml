@@ -453,6 +453,19 @@ nee_record:                       # gap-fillers trained on the whole record outs
   holdout_seed: 0
   label_margin_days: 6            # partitioning labels (rb, E0) hidden this close to a fold gap
 
+nee_sites:                        # the gap-filling study on further sites (stage nee_sites, docs/nee.md)
+  # nee_data.site runs the whole chain; each site here: its gaps in its own split, these models
+  # over these seeds at the params.yaml configuration (tuned files belong to the main site), the
+  # reference fillers, whole-record models, equal-points scores; a report section per site
+  FR-Hes:
+    description: Hesse beech forest, one year (2016); months split (test June and December)
+    models: [pernn_met, pinn_met, fcnn_met, rf_drivers_met, xgb_drivers_met]
+    seeds: [0, 1, 2]
+    record_models: [pernn_met, xgb_drivers_met]
+    # two test months (30 and 31 days): at most 4 one-week and one one-month gap fit in each;
+    # a quarter fits in none (not placed, a warning says so)
+    gaps: {counts: {1d: 20, 1w: 6, 1m: 2, 1q: 0}}
+
 nee_fullday:                      # every half hour of the test gaps, day and night (docs/nee.md, Full day)
   splits: [test]                  # gaps_nee's test placements; val only without networks (they stop on it)
   fillers: [mds, lasslop]         # lasslop: the daytime partitioning refitted with the gaps hidden

@@ -20,8 +20,11 @@ def main(
     out: Annotated[Path, typer.Option(help="the Markdown report")],
     figures: Annotated[Path, typer.Option(help="folder for tables and figures")],
     summary: Annotated[Path, typer.Option(help="headline metrics (JSON)")],
+    sites: Annotated[
+        Path | None, typer.Option(help="root of the further sites' studies (results/nee_sites)")
+    ] = None,
 ) -> None:
-    run_report(None, metrics, results, models, gaps, out, figures, summary)
+    run_report(None, metrics, results, models, gaps, out, figures, summary, sites)
 
 
 if __name__ == "__main__":

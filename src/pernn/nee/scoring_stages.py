@@ -165,9 +165,12 @@ def run_report(
     out_md: Path,
     out_dir: Path,
     summary_path: Path,
+    sites_root: Path | None = None,
 ) -> str:
-    """``reports/nee.md`` with tables (Markdown, CSV, LaTeX) and figures (stage ``report_nee``)."""
+    """``reports/nee.md`` with tables (Markdown, CSV, LaTeX) and figures (stage ``report_nee``);
+    with ``sites_root``, a section per site of ``nee_sites`` from ``sites_root/<site>``."""
     from pernn.nee import report
+    from pernn.nee.sites import load_sites, site_inputs
 
     params = params or load_params()
     data_cfg: nc.NeeDataConfig = nc.load("nee_data", nc.NeeDataConfig, params)
@@ -184,7 +187,11 @@ def run_report(
         "git_commit": git_commit(),
         "calibration_days": ev_cfg.calibration_days,  # the gap paragraph's "the week"
     }
+    sites = []
+    if sites_root is not None:
+        for site, site_cfg in load_sites(params).items():
+            sites.append(site_inputs(params, site, site_cfg, sites_root / site))
     figs = report.figures(inp, cfg, results_root, models_root, gaps_path, out_dir)
-    text = report.write_report(inp, cfg, figs, out_md, out_dir, context)
+    text = report.write_report(inp, cfg, figs, out_md, out_dir, context, sites)
     io.write_json(report.summary_metrics(inp), summary_path)
     return text
