@@ -38,7 +38,8 @@ torcs: system python
 	$(PY) -m pernn.torcs.install
 
 $(VENV)/.installed: pyproject.toml requirements.lock
-	@test -x $(PY) || python3 -m venv $(VENV)
+	@# a venv without a working pip (an interrupted `python3 -m venv`) is made again, not kept
+	@$(PY) -m pip --version >/dev/null 2>&1 || { rm -rf $(VENV) && python3 -m venv $(VENV); }
 	$(PY) -m pip install --quiet -c requirements.lock -e '.[dev]'
 	# a real third-party SCR client for the tests (snakeoil3_gym.py, standard library only);
 	# without its declared dependencies: the old gym its package __init__ imports is not needed
