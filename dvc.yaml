@@ -954,17 +954,29 @@ stages:
         - src/pernn/metrics.py
         - src/pernn/baselines/mds.py
         - src/pernn/baselines/trees.py
+        - src/pernn/flux/lloyd_taylor.py   # the physics-alone fillers
         - data/processed/flux/${key}/model_table.parquet
         - data/processed/flux/${key}/train.parquet
         - data/processed/flux/${key}/val.parquet
         - data/processed/flux/${key}/test.parquet
       params:
         - nee_sites.${key}
+        - nee_data.processed_dir
         - nee_data.features
         - nee_data.feature_sets
         - nee_models
         - physics
-        - train_nee                 # its models and seeds are the main site's: the site sets its own
+        # train_nee key by key but models, seeds and use_tuned (the main site's: the site sets
+        # its own), so that adding a main-site model does not rerun every site
+        - train_nee.batch_size
+        - train_nee.lr
+        - train_nee.weight_decay
+        - train_nee.loss_scale
+        - train_nee.scheduler
+        - train_nee.grad_clip
+        - train_nee.threads
+        - train_nee.log_model
+        - train_nee.schedules
         - nee_gaps
         - evaluate_nee
         - nee_record.folds

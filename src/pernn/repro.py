@@ -31,7 +31,7 @@ DEFAULT_GLOBS = (
     "metrics/**/*.json",
     "reports/*.json",
     "reports/flux/**/*.json",
-    "reports/nee/*.csv",
+    "reports/nee/**/*.csv",  # with the further sites' tables (reports/nee/<site>/)
     "reports/steering/*.csv",
 )
 
@@ -178,13 +178,17 @@ def ignored(repo: Path, paths: Sequence[str]) -> set[str]:
     if not paths:
         return set()
     proc = subprocess.run(
-        ["git", "-C", str(repo), "check-ignore", "--stdin"],
-        input="\n".join(paths),
+        ["git", "-C", str(repo), "check-ignore", "-z", "--stdin"],
+        input="\0".join(paths) + "\0",
         capture_output=True,
         text=True,
         check=False,
     )
-    return set(proc.stdout.splitlines())
+    if proc.returncode not in (0, 1):  # 1: none of them is ignored
+        raise RuntimeError(
+            f"git check-ignore in {repo} failed (exit {proc.returncode}): {proc.stderr.strip()}"
+        )
+    return {p for p in proc.stdout.split("\0") if p}
 
 
 def check(

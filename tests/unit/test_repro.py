@@ -74,6 +74,17 @@ def test_files_git_ignores_are_not_compared(repo):
     assert res["metrics/fresh.json"].status == "new"  # not ignored: named
 
 
+def test_a_further_sites_tables_are_compared(repo):
+    (repo / "reports" / "nee" / "FR-Hes").mkdir()
+    (repo / "reports" / "nee" / "FR-Hes" / "g.csv").write_text("model,mae\nPERNN,2.3\n")
+    assert _status(repo)["reports/nee/FR-Hes/g.csv"].status == "new"
+
+
+def test_a_failing_git_is_an_error_not_an_empty_answer(tmp_path):
+    with pytest.raises(RuntimeError, match="git check-ignore .* failed"):
+        repro.ignored(tmp_path / "not-a-repo", ["metrics/a.json"])
+
+
 def test_pipeline_outputs_do_not_make_the_commit_dirty_but_code_does(repo):
     from pernn.tracking import git_commit
 

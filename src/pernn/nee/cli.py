@@ -144,6 +144,7 @@ def report() -> None:
         Path("reports/nee.md"),
         Path("reports/nee"),
         Path("reports/nee_summary.json"),
+        Path("results/nee_sites"),  # as stage report_nee: a section per site of nee_sites
     )
     typer.echo("wrote reports/nee.md")
 

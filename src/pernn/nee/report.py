@@ -662,14 +662,24 @@ def record_paragraph(inp: Inputs, cfg: ReportNeeConfig) -> str:
         f"{min(rows, default=0):,}–{max(rows, default=0):,} training rows per fold, early "
         f"stopping on {min(held, default=0):,}–{max(held, default=0):,} held-out rows (whole "
         f"nights), {len(design.get('seeds', []))} seeds per fold, the temporal model's "
-        f"{'tuned' if all(_tuned(r) for r in inp.record.values()) else 'params.yaml'} "
-        "configuration; fill variants chosen on the validation gaps as for every model "
+        f"{_record_config(inp.record)}; fill variants chosen on the validation gaps as for "
+        "every model "
         "(docs/nee.md).\n"
     )
 
 
 def _tuned(record_metrics: Mapping[str, Any]) -> bool:
     return bool((record_metrics.get("config") or {}).get("tuned", False))
+
+
+def _record_config(record: Mapping[str, Mapping[str, Any]]) -> str:
+    """Which configuration the whole-record models trained at (the temporal model's)."""
+    tuned = [m for m, r in record.items() if _tuned(r)]
+    if len(tuned) == len(record):
+        return "the temporal model's tuned configuration"
+    if not tuned:
+        return "the temporal model's params.yaml configuration"
+    return f"the temporal model's configuration (tuned: {', '.join(tuned)}; others params.yaml)"
 
 
 def site_section(
@@ -685,7 +695,8 @@ def site_section(
         "the params.yaml configuration (tuned files are keyed by site and data version: the "
         "main site's are not applied here)"
         if n_tuned == 0
-        else f"{n_tuned} of {len(inp.summaries)} at a tuned configuration"
+        else f"a tuned configuration for {n_tuned} of {len(inp.summaries)} models, the others "
+        "the params.yaml configuration"
     )
     gaps = inp.gap_counts.get("test", {})
     distinct = context.get("distinct_test_gaps", {})

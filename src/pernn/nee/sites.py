@@ -8,9 +8,10 @@ models, and the equal-points scoring with variants chosen on the validation gaps
 is configuration only (the site, its models, seeds and gap counts), applied to a copy of
 params.yaml: :func:`site_params`.
 
-Tuned configurations are keyed by site and data version (:mod:`pernn.overrides`): the main
-site's tuned files are not applied to another site, so a site's models train at the params.yaml
-configuration and the report says so (column ``config``: ``default``).
+A site's models train at the params.yaml configuration (``train_nee.use_tuned`` is off in its
+copy of params, no tuned file is read) and the report says so (column ``config``: ``default``);
+a main-site tuned file would be refused, not applied, as tuned files record the site and data
+version they were tuned on (:mod:`pernn.overrides`).
 
 Layout of a site's folder (the stage's output, ``results/nee_sites/<site>``, written atomically):
 ``gaps.parquet``, ``models/<model>/``, ``record/<model>/``, ``results/<model>/``,
@@ -21,6 +22,7 @@ Layout of a site's folder (the stage's output, ``results/nee_sites/<site>``, wri
 from __future__ import annotations
 
 import copy
+import json
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -70,6 +72,7 @@ def load_sites(params: Mapping[str, Any]) -> dict[str, SiteStudyConfig]:
                 "list further sites here"
             )
         cfg = from_dict(SiteStudyConfig, entry, where=where)
+        site_params(params, str(site), cfg)  # its gap settings, merged, are checked here
         unknown = [m for m in (*cfg.models, *cfg.record_models) if m not in models]
         if unknown:
             raise ConfigError(f"params.yaml: {where}: models {unknown} are not in nee_models")
@@ -97,10 +100,32 @@ def site_params(params: Mapping[str, Any], site: str, cfg: SiteStudyConfig) -> d
         "seeds": list(cfg.seeds),
         "use_tuned": False,
     }
+    where = f"params.yaml: nee_sites.{site}.gaps"
     unknown = set(cfg.gaps) - set(p.get("nee_gaps", {}))
     if unknown:
-        raise ConfigError(f"params.yaml: nee_sites.{site}.gaps: unknown keys {sorted(unknown)}")
-    p["nee_gaps"] = {**p["nee_gaps"], **copy.deepcopy(cfg.gaps)}
+        raise ConfigError(f"{where}: unknown keys {sorted(unknown)}")
+    merged = dict(p["nee_gaps"])
+    for key, value in copy.deepcopy(cfg.gaps).items():
+        # a mapping (counts, lengths_days) overrides the labels it names, keeps the others
+        base = merged.get(key)
+        if isinstance(base, dict) and isinstance(value, dict):
+            value = {**base, **value}
+        merged[key] = value
+    p["nee_gaps"] = merged
+    try:
+        gaps_cfg: nc.GapsConfig = nc.load("nee_gaps", nc.GapsConfig, p)
+    except ConfigError as e:
+        raise ConfigError(f"{where} (merged into nee_gaps): {e}") from e
+    bad = {
+        k: v
+        for k, v in gaps_cfg.counts.items()
+        if k not in gaps_cfg.lengths_days or not isinstance(v, int) or v < 0
+    }
+    if bad:
+        raise ConfigError(
+            f"{where}: counts {bad}: expected a count >= 0 for a label of nee_gaps.lengths_days "
+            f"{sorted(gaps_cfg.lengths_days)}"
+        )
     if cfg.record_models:
         p["nee_record"] = {**p["nee_record"], "models": list(cfg.record_models)}
     else:
@@ -126,23 +151,23 @@ def run_site(params: Mapping[str, Any], site: str, cfg: SiteStudyConfig, root: P
     for m in cfg.models:
         train_json = metrics / "train" / f"{m}.json"
         trained = stages.run_train(p, m, None, root / "models" / m, train_json)
+        if tracker.enabled:  # tagged as soon as they exist (a later failure leaves them tagged)
+            _tag_site(trained["seeds"], site)
         stages.run_evaluate(
             p, m, root / "models" / m, train_json, gaps, root / "results" / m,
             metrics / "eval" / f"{m}.json",
         )  # fmt: skip
-        if tracker.enabled:
-            _tag_site(trained["seeds"], site)
     stages.run_reference(p, gaps, root / "results" / "reference", metrics / "reference.json")
     for m in cfg.record_models:
         train_json = metrics / "record" / "train" / f"{m}.json"
         trained = record.run_train_record(p, m, gaps, root / "record" / m, train_json)
+        if tracker.enabled:
+            for fold in trained["folds"].values():
+                _tag_site(fold["seeds"], site)
         record.run_evaluate_record(
             p, m, root / "record" / m, train_json, gaps, root / "results_record" / m,
             metrics / "record" / "eval" / f"{m}.json",
         )  # fmt: skip
-        if tracker.enabled:
-            for fold in trained["folds"].values():
-                _tag_site(fold["seeds"], site)
     scoring_stages.run_score(
         p,
         root / "results",
@@ -203,11 +228,14 @@ def site_inputs(
             expected=f"the output of `dvc repro nee_sites@{site}`",
         )
     context = dict(io.read_json(study))
-    if list(context.get("settings", {}).get("models", [])) != list(cfg.models):
+    ran = dict(context.get("settings") or {})
+    now = json.loads(json.dumps(to_dict(cfg)))
+    differ = sorted(k for k in {*ran, *now} if ran.get(k) != now.get(k))
+    if differ:
         raise DataError(
             study,
-            f"the study ran models {context.get('settings', {}).get('models')}, params.yaml "
-            f"nee_sites.{site}.models lists {list(cfg.models)}",
+            "the study ran other settings than params.yaml lists: "
+            + "; ".join(f"{k}: ran {ran.get(k)!r}, params {now.get(k)!r}" for k in differ),
             expected=f"the output of `dvc repro nee_sites@{site}` for the current params",
         )
     inp = report.load_inputs(cfg.models, root / "metrics", root / "gaps.parquet")
