@@ -661,7 +661,7 @@ def record_paragraph(inp: Inputs, cfg: ReportNeeConfig) -> str:
         f"{fmt(float(design.get('label_margin_days', math.nan)))} days of them), "
         f"{min(rows, default=0):,}–{max(rows, default=0):,} training rows per fold, early "
         f"stopping on {min(held, default=0):,}–{max(held, default=0):,} held-out rows (whole "
-        f"nights), {len(design.get('seeds', []))} seeds per fold, the temporal model's "
+        f"nights), {len(design.get('seeds', []))} seeds per fold, "
         f"{_record_config(inp.record)}; fill variants chosen on the validation gaps as for "
         "every model "
         "(docs/nee.md).\n"
@@ -848,10 +848,19 @@ def write_report(
         "\n## Findings (computed from the tables above)\n",
         "\n".join(f"- {f}" for f in findings(inp, cfg)) + "\n",
     ]
+    if not sites:
+        return write_markdown(parts, figs, out_md)
+    # the main site's figures close its part; the further sites' sections follow them
+    parts += [
+        "\n## Figures\n",
+        *(f"![{k}]({p.relative_to(out_md.parent)})\n" for k, p in figs.items()),
+    ]
     for site_inp, site_context in sites:
         site_dir = tables_dir / str(site_context.get("site"))
         parts += site_section(site_inp, cfg, site_dir, site_context)
-    return write_markdown(parts, figs, out_md)
+    text = "\n".join(parts)
+    io.write_text(text, out_md)
+    return text
 
 
 def summary_metrics(inp: Inputs) -> dict[str, float]:

@@ -119,7 +119,8 @@ def test_site_section_in_the_report(site_params, study, tmp_path):
         assert f"| {row} |" in text, row
     assert "Scored points: 1d: 2 placements, 6 gaps" in text
     assert "Gap 1d: best filler" in text and "Physics alone (Lloyd-Taylor)" in text
-    assert "params.yaml configuration; fill variants" in text  # the whole-record paragraph
+    # the whole-record paragraph
+    assert "seeds per fold, the temporal model's params.yaml configuration; fill variants" in text
     assert (tmp_path / SITE / "gaps_mae_met.csv").exists()
     # a study of other models than params.yaml lists is refused, not reported
     changed = copy.deepcopy(site_params)
