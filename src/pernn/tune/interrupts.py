@@ -11,25 +11,35 @@ So a tuning process handles the signals with :data:`INTERRUPTS`: inside :meth:`I
 objective's body) and outside both it raises ``KeyboardInterrupt`` at once. A signal held back
 is raised at the start of the next allowed block (the objective, which Optuna then fails) or
 when the deferred block ends.
+
+A process that has not stopped :data:`STUCK_DUMP_S` after a handled signal prints every
+thread's stack to stderr (``faulthandler``), shortly before the coordinator kills a worker that
+is still there (``pernn.tune.study``, 20 s after its SIGTERM), so a worker that did not stop in
+time says where it was. Leaving :meth:`Interrupts.installed` cancels the dump.
 """
 
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import signal
 from collections.abc import Iterator
 
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
+STUCK_DUMP_S = 15.0  # below the coordinator's 20 s between SIGTERM and SIGKILL to its workers
 
 
 class Interrupts:
     """Where a handled signal becomes ``KeyboardInterrupt`` (see the module docstring)."""
 
-    def __init__(self) -> None:
+    def __init__(self, stuck_dump_s: float = STUCK_DUMP_S) -> None:
         self.deferring = False
         self.pending: int | None = None
+        self.stuck_dump_s = stuck_dump_s
 
     def handler(self, signum: int, frame: object) -> None:
+        if self.stuck_dump_s > 0:
+            faulthandler.dump_traceback_later(self.stuck_dump_s, exit=False)
         if self.deferring:
             self.pending = signum
             return
@@ -78,6 +88,7 @@ class Interrupts:
             for s, h in previous.items():
                 signal.signal(s, h)
             self.deferring, self.pending = False, None
+            faulthandler.cancel_dump_traceback_later()
 
 
 INTERRUPTS = Interrupts()
