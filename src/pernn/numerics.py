@@ -30,11 +30,13 @@ Not pinned, and why:
 - ``OPENBLAS_CORETYPE`` (numpy's and scipy's OpenBLAS kernel): on some processors the
   environment sets it because older OpenBLAS builds compute wrong results there, and it must not
   be overridden. The flux stages absorb what differs instead: their tables are written at a
-  stated precision (``pernn.io.stable``); the steering live policy does not call BLAS at all
-  (``pernn.steering.policy.matmul``): with ``OPENBLAS_CORETYPE=Sandybridge`` its float32
-  outputs through BLAS differed in the 7th digit, and a fresh clone's live evaluation then
-  drove other laps (FCNN-medium's empty-road distance 321 -> 276 m) from networks trained to
-  the same validation metrics.
+  stated precision (``pernn.io.stable``), except the daytime partitioning, whose loose BFGS
+  fits turn last-bit differences into other parameters (measured with
+  ``OPENBLAS_CORETYPE=Sandybridge``: annual sums up to 0.8 %, docs/partitioning.md). The
+  steering live policy does not call BLAS at all (``pernn.steering.policy.matmul``): with
+  ``OPENBLAS_CORETYPE=Sandybridge`` its float32 outputs through BLAS differed in the 7th
+  digit, and a fresh clone's live evaluation then drove other laps (FCNN-medium's empty-road
+  distance 321 -> 276 m) from networks trained to the same validation metrics.
 - A processor without AVX2 runs torch's SSE paths and gives different last digits.
 
 ``PERNN_NUMERICS=host`` keeps the host's values (for a benchmark of the unpinned defaults).
