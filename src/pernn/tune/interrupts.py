@@ -14,8 +14,8 @@ when the deferred block ends.
 
 A process that has not stopped :data:`STUCK_DUMP_S` after a handled signal prints every
 thread's stack to stderr (``faulthandler``), shortly before the coordinator kills a worker that
-is still there (``pernn.tune.study``, 20 s after its SIGTERM), so a worker that did not stop in
-time says where it was. Leaving :meth:`Interrupts.installed` cancels the dump.
+is still there (``pernn.tune.study``, :data:`STOP_GRACE_S` after its SIGTERM), so a worker that
+did not stop in time says where it was. Leaving :meth:`Interrupts.installed` cancels the dump.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ import signal
 from collections.abc import Iterator
 
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
-STUCK_DUMP_S = 15.0  # below the coordinator's 20 s between SIGTERM and SIGKILL to its workers
+STOP_GRACE_S = 20.0  # the coordinator SIGKILLs a worker this long after its SIGTERM
+STUCK_DUMP_S = STOP_GRACE_S - 5.0  # ... and a stuck one has printed its stacks by then
 
 
 class Interrupts:

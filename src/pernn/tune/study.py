@@ -35,7 +35,7 @@ from pernn.overrides import TunedFile, write_tuned
 from pernn.progress import ENV_MODE, TrialProgress, resolve_mode
 from pernn.tune.casestudy import CaseStudy
 from pernn.tune.config import ExecutionConfig, load_execution_config, redact, resolve_storage
-from pernn.tune.interrupts import INTERRUPTS
+from pernn.tune.interrupts import INTERRUPTS, STOP_GRACE_S
 from pernn.tune.runs import TrialRuns
 from pernn.tune.worker import (
     DEFAULT_ATTR,
@@ -135,7 +135,7 @@ def _worker_cmd(
     return cmd
 
 
-def _stop(procs: list[subprocess.Popen[bytes]], timeout: float = 20.0) -> None:
+def _stop(procs: list[subprocess.Popen[bytes]], timeout: float = STOP_GRACE_S) -> None:
     """SIGTERM each live worker's process group, then SIGKILL what is left; reap all."""
     for p in procs:
         if p.poll() is None:

@@ -39,9 +39,7 @@ def test_a_process_held_up_after_sigterm_prints_its_stacks():
         """
         with it.installed(), it.deferred():  # the signal is held back ...
             sys.stdin.readline()  # (wait until the parent has signalled)
-            end = time.monotonic() + 2.0
-            while time.monotonic() < end:  # ... while a long step goes on
-                time.sleep(0.05)
+            time.sleep(2.0)  # ... while a long step goes on
         """
     )
     assert res.returncode != 0  # the held-back signal is raised when the block ends
