@@ -17,7 +17,6 @@ def _run(body: str) -> subprocess.CompletedProcess[str]:
         import sys, time
         from pernn.tune.interrupts import Interrupts
         it = Interrupts(stuck_dump_s=0.3)
-        print("ready", flush=True)
         """
     ) + textwrap.dedent(body)
     proc = subprocess.Popen(
@@ -38,6 +37,7 @@ def test_a_process_held_up_after_sigterm_prints_its_stacks():
     res = _run(
         """
         with it.installed(), it.deferred():  # the signal is held back ...
+            print("ready", flush=True)  # (handlers in place: the parent may signal)
             sys.stdin.readline()  # (wait until the parent has signalled)
             time.sleep(2.0)  # ... while a long step goes on
         """
@@ -53,6 +53,7 @@ def test_a_process_that_stops_in_time_prints_no_stacks():
         """
         with it.installed():
             try:
+                print("ready", flush=True)
                 sys.stdin.readline()
                 time.sleep(5.0)
             except KeyboardInterrupt:
