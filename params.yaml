@@ -290,6 +290,8 @@ train_nee:
   scheduler: {factor: 0.5, patience: 10, min_lr: 1.0e-5}   # ReduceLROnPlateau on the monitored val metric
   grad_clip: null                 # max gradient norm, or null
   threads: 1
+  workers: 2                      # a network's seeds train two at once, one process each (same
+                                  # results as one by one, trees always one by one): how, not what
   log_model: true
   use_tuned: true                 # apply params/tuned_nee/<model>.yaml when a study found one
   schedules:

@@ -228,16 +228,7 @@ class Tracker:
         if self.enabled:
             import mlflow
 
-            warnings.filterwarnings("ignore", message=".*noload.*")
-            # mlflow.set_tracking_uri also exports $MLFLOW_TRACKING_URI, which resolve_uri gives
-            # precedence: put back what the user had, or every later Tracker in this process
-            # (a second stage or test with its own tracking.uri) would log to this store
-            user_uri = os.environ.get("MLFLOW_TRACKING_URI")
-            mlflow.set_tracking_uri(self.uri)
-            if user_uri is None:
-                os.environ.pop("MLFLOW_TRACKING_URI", None)
-            else:
-                os.environ["MLFLOW_TRACKING_URI"] = user_uri
+            self._use_store()
             exp = mlflow.set_experiment(experiment)
             self._experiment_id = exp.experiment_id
             if exp.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
@@ -245,6 +236,27 @@ class Tracker:
                 mlflow.MlflowClient().set_experiment_tag(
                     exp.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND
                 )
+
+    def _use_store(self) -> None:
+        """Make this tracker's store MLflow's current one in this process."""
+        import mlflow
+
+        warnings.filterwarnings("ignore", message=".*noload.*")
+        # mlflow.set_tracking_uri also exports $MLFLOW_TRACKING_URI, which resolve_uri gives
+        # precedence: put back what the user had, or every later Tracker in this process
+        # (a second stage or test with its own tracking.uri) would log to this store
+        user_uri = os.environ.get("MLFLOW_TRACKING_URI")
+        mlflow.set_tracking_uri(self.uri)
+        if user_uri is None:
+            os.environ.pop("MLFLOW_TRACKING_URI", None)
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = user_uri
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickled in a worker process (parallel seeds): log to the same store there."""
+        self.__dict__.update(state)
+        if self.enabled:
+            self._use_store()
 
     @property
     def experiment_id(self) -> str | None:

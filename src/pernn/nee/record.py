@@ -37,6 +37,7 @@ metrics JSON of both stages (fold design, rows, timings).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -56,7 +57,6 @@ from pernn.nee import gaps as gapfill
 from pernn.nee.data import SPLITS, NeeSplit, read_model_table, read_split, to_split
 from pernn.nee.stages import seed_params
 from pernn.nee.train import group_config, model_tags, train_seed
-from pernn.tracking import Run
 from pernn.train import runs
 
 log = logging.getLogger(__name__)
@@ -243,7 +243,7 @@ def run_train_record(
 ) -> dict[str, Any]:
     """Stage ``train_nee_record@<model>``: one model per fold and seed, on the whole record
     outside the fold's gaps (module docstring), at the temporal model's tuned configuration."""
-    from pernn.nee.stages import run_context, tracker_for, tuned_configuration
+    from pernn.nee.stages import run_context, seed_workers, tracker_for, tuned_configuration
 
     params = params or load_params()
     cfg = load_config(params, model)
@@ -276,13 +276,9 @@ def run_train_record(
                 nee_record={**recorded(cfg), "fold": fd.fold},
             )
 
-            def train(
-                seed: int, out: Path, run: Run, splits: Mapping[str, NeeSplit] = splits
-            ) -> dict[str, Any]:
-                return train_seed(
-                    model, entry, splits, train_cfg, physics, seed, out, run, tracker
-                )
-
+            train = functools.partial(
+                train_seed, model, entry, splits, train_cfg, physics, tracker=tracker
+            )
             summaries = runs.train_seeds(
                 f"{name}-fold{j}",
                 list(cfg.seeds),
@@ -294,6 +290,7 @@ def run_train_record(
                 {**group_config(entry, train_cfg), "nee_record": recorded(cfg), "fold": j},
                 params_for_seed,
                 {"train": len(fd.train), "val": len(fd.val)},
+                seed_workers(entry, train_cfg),
             )
             folds[str(j)] = {
                 **fd.describe(),

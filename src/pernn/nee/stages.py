@@ -5,6 +5,7 @@ on."""
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -122,6 +123,12 @@ def seed_params(
     return lambda seed: flatten({**base, "seed": seed})
 
 
+def seed_workers(entry: nc.ModelEntry, train_cfg: nc.TrainNeeConfig) -> int:
+    """Processes a model's seeds train in: ``train_nee.workers`` for a network; a tree trains
+    in seconds on its own threads."""
+    return train_cfg.workers if isinstance(entry, nc.NeuralEntry) else 1
+
+
 def run_train(
     params: Mapping[str, Any] | None,
     model: str,
@@ -150,9 +157,10 @@ def run_train(
 
     params_for_seed = seed_params(entry, data_cfg, features, train_cfg, physics)
 
-    def train(seed: int, out: Path, run: Run) -> dict[str, Any]:
-        return train_seed(model, entry, splits, train_cfg, physics, seed, out, run, tracker)
-
+    # a partial of a module-level function: it pickles into worker processes
+    train = functools.partial(
+        train_seed, model, entry, splits, train_cfg, physics, tracker=tracker
+    )
     summaries = runs.train_seeds(
         model,
         seeds,
@@ -164,6 +172,7 @@ def run_train(
         group_config(entry, train_cfg),
         params_for_seed,
         {k: len(v) for k, v in splits.items()},
+        seed_workers(entry, train_cfg),
     )
     result = {
         "model": model,

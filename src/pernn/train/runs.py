@@ -23,7 +23,7 @@ import torch
 
 from pernn import io
 from pernn.config import expand_variants, from_dict, get_section, to_dict
-from pernn.errors import ConfigError
+from pernn.errors import ConfigError, PernnError
 from pernn.nn.pernn import PhysicsEncodedNet
 from pernn.nn.registry import NeuralModelConfig, ProblemSpec, build_model, parameter_table
 from pernn.overrides import apply_overrides
@@ -42,7 +42,13 @@ class TrainSettings:
     ``seeds`` trains inside one stage; a model entry names one of ``schedules`` (its phases)."""
 
     # Keys that are not one model's training configuration (never tuned, not in the tree).
-    NOT_TUNABLE: ClassVar[tuple[str, ...]] = ("models", "seeds", "schedules", "use_tuned")
+    NOT_TUNABLE: ClassVar[tuple[str, ...]] = (
+        "models",
+        "seeds",
+        "schedules",
+        "use_tuned",
+        "workers",
+    )
 
     models: tuple[str, ...]
     seeds: tuple[int, ...]
@@ -54,6 +60,7 @@ class TrainSettings:
     grad_clip: float | None = None
     scheduler: SchedulerConfig | None = None
     threads: int = 1
+    workers: int = 1  # seeds trained at once, one process each (results as sequential ones)
     max_epochs: int | None = None  # caps every phase's epochs (a short smoke run)
     zero_init_residual: bool = False  # residual output layer starts at 0: PERNN = PENN at start
     use_tuned: bool = True  # apply the tune stage's best configuration (when it found one)
@@ -277,40 +284,107 @@ def train_seeds(
     config: Mapping[str, Any],
     params_for_seed: Callable[[int], Mapping[str, Any]],
     n_rows: Mapping[str, int],
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Train ``name`` for each seed into ``out_dir/seed_<k>/`` (the whole folder written
     atomically), each seed a nested MLflow run under the model's parent run (found by
-    ``config`` and the context). Returns the per-seed summaries by seed."""
+    ``config`` and the context). Returns the per-seed summaries by seed.
+
+    ``workers`` > 1 trains that many seeds at once, each in a spawned worker process (which
+    imports ``pernn``, so the pinned numerics apply there too); ``train`` must then pickle
+    (e.g. a :func:`functools.partial` of a module-level function). A seed's result does not
+    depend on where it trains: every seed starts from :func:`pernn.train.loop.seed_everything`
+    and trains single-threaded (``threads``), so the outputs equal a sequential run's but for
+    timings and run ids (tests/unit/nee/test_parallel_seeds.py)."""
     all_tags = {**ctx.tags(), **tags}
     model_params = {**params_for_seed(seeds[0]), "seed": "per run"} if seeds else {}
     parent = tracker.parent(name, ctx.group(name, config), all_tags, model_params)
     summaries: dict[str, Any] = {}
     with io.atomic_dir(out_dir) as root:
-        for seed in seeds:
-            t0 = time.perf_counter()
-            seed_tags = {**all_tags, "seed": seed, "dvc_stage": ctx.dvc_stage}
-            with (
-                tracker.run(f"{name}-seed{seed}", seed_tags, parent) as run,
-                io.atomic_dir(root / f"seed_{seed}") as tmp,
-            ):
-                run.log_params(params_for_seed(seed))
-                if ctx.dataset:
-                    run.log_dataset(**ctx.dataset)
-                summary = train(seed, tmp, run)
-                summary["seconds"] = time.perf_counter() - t0
-                summary["n_rows"] = dict(n_rows)
-                summary["run_id"] = run.run_id
-                summary["parent_run_id"] = parent.run_id
-                run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
-                run.log_metrics({"parameters": float(summary["parameters"]["total"])})
-                run.set_tags({"parameters": summary["parameters"]["total"]})
-                if (tmp / "history.csv").exists():
-                    run.log_artifact(tmp / "history.csv")
-            summaries[str(seed)] = summary
+        jobs = [
+            SeedJob(name, seed, root, train, tracker, all_tags, ctx, parent, params_for_seed(seed))
+            for seed in seeds
+        ]
+        for job, summary in zip(jobs, run_jobs(jobs, workers, dict(n_rows)), strict=True):
+            summaries[str(job.seed)] = summary
     if summaries:
         first = next(iter(summaries.values()))
         parent.set_tags({"parameters": first["parameters"]["total"]})
     return summaries
+
+
+@dataclass(frozen=True)
+class SeedJob:
+    """One seed of :func:`train_seeds`: everything its worker needs (it pickles)."""
+
+    name: str
+    seed: int
+    root: Path
+    train: SeedFn
+    tracker: Tracker
+    tags: Mapping[str, Any]
+    ctx: RunContext
+    parent: Run
+    params: Mapping[str, Any]
+
+    def __call__(self, n_rows: Mapping[str, int]) -> dict[str, Any]:
+        """Train the seed into ``root/seed_<k>/`` (atomically) in its own nested MLflow run."""
+        t0 = time.perf_counter()
+        seed_tags = {**self.tags, "seed": self.seed, "dvc_stage": self.ctx.dvc_stage}
+        with (
+            self.tracker.run(f"{self.name}-seed{self.seed}", seed_tags, self.parent) as run,
+            io.atomic_dir(self.root / f"seed_{self.seed}") as tmp,
+        ):
+            run.log_params(self.params)
+            if self.ctx.dataset:
+                run.log_dataset(**self.ctx.dataset)
+            summary = self.train(self.seed, tmp, run)
+            summary["seconds"] = time.perf_counter() - t0
+            summary["n_rows"] = dict(n_rows)
+            summary["run_id"] = run.run_id
+            summary["parent_run_id"] = self.parent.run_id
+            run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
+            run.log_metrics({"parameters": float(summary["parameters"]["total"])})
+            run.set_tags({"parameters": summary["parameters"]["total"]})
+            if (tmp / "history.csv").exists():
+                run.log_artifact(tmp / "history.csv")
+        return summary
+
+
+def _run_job(job: SeedJob, n_rows: Mapping[str, int]) -> dict[str, Any]:
+    """A job in a worker process: a :class:`PernnError` comes back as one (its subclasses'
+    constructors take other arguments than their pickled form)."""
+    try:
+        return job(n_rows)
+    except PernnError as exc:
+        raise PernnError(str(exc)) from None
+
+
+def run_jobs(
+    jobs: Sequence[SeedJob], workers: int, n_rows: Mapping[str, int]
+) -> list[dict[str, Any]]:
+    """The jobs' summaries in job order: in this process (``workers`` <= 1 or a single job),
+    else ``workers`` spawned processes; the first failure cancels the jobs not started and is
+    raised once the running ones end (their folders are discarded with the stage's)."""
+    workers = max(1, min(workers, len(jobs)))
+    if workers == 1:
+        return [job(n_rows) for job in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from pernn.logs import setup_logging
+
+    log.info("%d seeds in %d worker processes", len(jobs), workers)
+    with ProcessPoolExecutor(
+        workers, mp_context=mp.get_context("spawn"), initializer=setup_logging
+    ) as pool:
+        futures = [pool.submit(_run_job, job, n_rows) for job in jobs]
+        try:
+            return [f.result() for f in futures]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
 
 
 # --- resolved configuration files (what one model's stages run with) --------------------------
