@@ -10,6 +10,9 @@ Run: ``.venv/bin/python benchmarks/nee_gapfill.py``.
 
 from __future__ import annotations
 
+import pernn  # noqa: F401 - first: numpy and torch load with the pinned numerics
+
+# isort: split
 import logging
 import time
 from collections.abc import Callable

@@ -13,6 +13,9 @@
 
 from __future__ import annotations
 
+import pernn  # noqa: F401 - first: numpy and torch load with the pinned numerics
+
+# isort: split
 import argparse
 import dataclasses
 import time

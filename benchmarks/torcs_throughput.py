@@ -22,6 +22,9 @@ controller including the controller's own time, the log).
 
 from __future__ import annotations
 
+import pernn  # noqa: F401 - first: numpy and torch load with the pinned numerics
+
+# isort: split
 import argparse
 import contextlib
 import dataclasses

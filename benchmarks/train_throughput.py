@@ -9,6 +9,9 @@ MSE, backward, Adam step. Prints samples/s for each and the ratio (target >= 80 
 
 from __future__ import annotations
 
+import pernn  # noqa: F401 - first: numpy and torch load with the pinned numerics
+
+# isort: split
 import argparse
 import time
 

@@ -7,6 +7,12 @@ benchmark and worker process shares it (spawned workers inherit the environment 
 
 - ``ATEN_CPU_CAPABILITY=avx2``: torch's own kernels (elementwise maths, reductions) use their
   AVX2 versions, also on AVX-512 processors, which would otherwise pick AVX-512 ones;
+- ``NPY_DISABLE_CPU_FEATURES`` = numpy's dispatch targets above AVX2 (:data:`NUMPY_ABOVE_AVX2`):
+  numpy's own SIMD loops use their AVX2 (X86_V3) versions, also on AVX-512 processors. Its
+  AVX-512 ``exp``, ``log`` and ``power`` give other last bits than the AVX2 ones, and the
+  daytime partitioning's loose fits turn those into other parameters: on an AVX-512 AMD EPYC
+  the unpinned US-Tw3 daytime sums moved by up to 0.2 gC m-2 (2014 GPP 2416.31 -> 2416.49)
+  against the committed ones from AVX2 machines; pinned, its report came out identical;
 - ``MKL_CBWR`` removed: MKL (torch's BLAS) uses its default dispatch, the one the committed
   models were trained with (see below);
 - ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` = 2: thread counts
@@ -14,9 +20,11 @@ benchmark and worker process shares it (spawned workers inherit the environment 
   machines have 2). torch's training threads are set per stage (``train.threads``), and the
   live-evaluation workers run with 1 (``pernn.steering.live``).
 
-On this project's machines (AMD EPYC, AVX2, no AVX-512) these values give bit-identical results
-to the unpinned defaults (an NEE model's five seeds retrained: every validation metric equal),
-so pinning changed no committed result.
+On this project's first machines (AMD EPYC, AVX2, no AVX-512) these values give bit-identical
+results to the unpinned defaults (an NEE model's five seeds retrained: every validation metric
+equal), so pinning changed no committed result; on a later AVX-512 EPYC the pinned set-up
+reproduced the committed daytime partitioning report exactly and the NEE networks' validation
+metrics to the last digit.
 
 Not pinned, and why:
 - **MKL's kernels.** ``MKL_CBWR`` (MKL's conditional numerical reproducibility) would make MKL
@@ -50,8 +58,13 @@ import sys
 import warnings
 from typing import Any
 
+# numpy's own SIMD loops (exp, log, sums, ...) dispatched above AVX2 (the X86_V3 group): the
+# names of the pinned numpy (2.4); a test checks that no such target stays active
+NUMPY_ABOVE_AVX2 = "X86_V4 AVX512_ICL AVX512_SPR"
+
 PINNED: dict[str, str] = {
     "ATEN_CPU_CAPABILITY": "avx2",
+    "NPY_DISABLE_CPU_FEATURES": NUMPY_ABOVE_AVX2,
     "OMP_NUM_THREADS": "2",
     "OPENBLAS_NUM_THREADS": "2",
     "MKL_NUM_THREADS": "2",
@@ -78,6 +91,8 @@ def pin_environment() -> list[str]:
         os.environ[name] = value
         if "torch" in sys.modules and name == "ATEN_CPU_CAPABILITY":
             late.append(name)
+        if "numpy" in sys.modules and name == "NPY_DISABLE_CPU_FEATURES":
+            late.append(name)
     for name in UNSET:
         if os.environ.pop(name, None) is not None and "torch" in sys.modules:
             late.append(name)
@@ -87,24 +102,35 @@ def pin_environment() -> list[str]:
         threadpool_limits(int(PINNED["OPENBLAS_NUM_THREADS"]), user_api="blas")
     if late:
         warnings.warn(
-            f"pernn: torch was imported before pernn, so {', '.join(late)} could not pin its "
-            "CPU code path; import pernn first (see pernn.numerics)",
+            f"pernn: torch or numpy was imported before pernn, so {', '.join(late)} could not "
+            "pin its CPU code path; import pernn first (see pernn.numerics)",
             RuntimeWarning,
             stacklevel=3,
         )
     return late
 
 
+def numpy_simd() -> list[str]:
+    """numpy's dispatched SIMD targets in effect on this CPU (pinned: none above X86_V3)."""
+    from numpy._core._multiarray_umath import (
+        __cpu_dispatch__,
+        __cpu_features__,
+    )
+
+    return [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+
+
 def describe() -> dict[str, Any]:
     """What is in effect: the environment, torch's kernels and thread counts, the BLAS
     libraries loaded (threadpoolctl)."""
-    import numpy  # noqa: F401  (so that its BLAS shows up)
+    import numpy  # (also so that its BLAS shows up)
     import torch
     from threadpoolctl import threadpool_info
 
     return {
         "pinned": pinned(),
         "env": {k: os.environ.get(k) for k in (*PINNED, *UNSET, "OPENBLAS_CORETYPE")},
+        "numpy": {"version": numpy.__version__, "simd": numpy_simd()},
         "torch": {
             "version": torch.__version__,
             "cpu_capability": torch.backends.cpu.get_cpu_capability(),

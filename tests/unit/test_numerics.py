@@ -1,6 +1,6 @@
-"""The pinned numerical set-up (pernn.numerics): a host environment that would change torch's
-CPU code path or thread counts is neutralised by importing pernn, in worker processes too, and
-the numbers then come out the same."""
+"""The pinned numerical set-up (pernn.numerics): a host environment that would change torch's or
+numpy's CPU code path or the thread counts is neutralised by importing pernn, in worker
+processes too, and the numbers then come out the same."""
 
 from __future__ import annotations
 
@@ -14,14 +14,22 @@ import pytest
 
 from pernn.numerics import PINNED, SWITCH, UNSET
 
-# a host that asks for torch's generic kernels, MKL's SSE2 path and 7 threads
-HOSTILE = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "COMPATIBLE", "OMP_NUM_THREADS": "7"}
+# a host that asks for torch's generic kernels, numpy's baseline (SSE) loops, MKL's SSE2 path
+# and 7 threads
+HOSTILE = {
+    "ATEN_CPU_CAPABILITY": "default",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
+    "MKL_CBWR": "COMPATIBLE",
+    "OMP_NUM_THREADS": "7",
+}
 
 PROBE = textwrap.dedent(
     """
     import hashlib, json, os, sys
     {first}
+    import numpy as np
     import torch
+    from pernn.numerics import numpy_simd
 
     torch.manual_seed(0)
     torch.set_num_threads(1)
@@ -32,8 +40,12 @@ PROBE = textwrap.dedent(
     h = hashlib.sha256()
     for t in (y, torch.exp(x), net[0].weight.grad):
         h.update(t.detach().numpy().tobytes())
+    v = np.random.default_rng(0).normal(size=10000) * 5  # numpy's own SIMD loops
+    numpy_hash = hashlib.sha256(np.tanh(v).tobytes() + np.exp(v).tobytes()).hexdigest()
     print(json.dumps({{
         "hash": h.hexdigest(),
+        "numpy_hash": numpy_hash,
+        "numpy_simd": numpy_simd(),
         "capability": torch.backends.cpu.get_cpu_capability(),
         "env": {{k: os.environ.get(k) for k in {names!r}}},
         "unset": {{k: os.environ.get(k) for k in {unset!r}}},
@@ -70,10 +82,14 @@ def test_a_hostile_host_environment_is_neutralised_and_the_numbers_agree():
     assert hostile["unset"] == {"MKL_CBWR": None}
     assert hostile["capability"] == clean["capability"] == "AVX2"
     assert hostile["hash"] == clean["hash"]
+    # numpy: AVX2 loops and nothing above, also on an AVX-512 processor
+    assert hostile["numpy_simd"] == clean["numpy_simd"] == ["X86_V3"]
+    assert hostile["numpy_hash"] == clean["numpy_hash"]
     # the pin is what makes them agree: the host's own choice gives other last bits
     unpinned = probe({**HOSTILE, SWITCH: "host"})
     assert unpinned["capability"] == "DEFAULT" and unpinned["env"]["OMP_NUM_THREADS"] == "7"
     assert unpinned["hash"] != clean["hash"]
+    assert unpinned["numpy_simd"] == [] and unpinned["numpy_hash"] != clean["numpy_hash"]
 
 
 def test_worker_processes_get_the_pinned_set_up(tmp_path):
@@ -88,7 +104,11 @@ def test_worker_processes_get_the_pinned_set_up(tmp_path):
             import torch
             from pernn.numerics import describe
             d = describe()
-            return {"env": d["env"], "capability": torch.backends.cpu.get_cpu_capability()}
+            return {
+                "env": d["env"],
+                "capability": torch.backends.cpu.get_cpu_capability(),
+                "numpy_simd": d["numpy"]["simd"],
+            }
 
         if __name__ == "__main__":
             with mp.get_context("spawn").Pool(1) as pool:
@@ -109,14 +129,17 @@ def test_worker_processes_get_the_pinned_set_up(tmp_path):
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert {k: got["env"][k] for k in PINNED} == PINNED and got["env"]["MKL_CBWR"] is None
     if avx2():
-        assert got["capability"] == "AVX2"
+        assert got["capability"] == "AVX2" and got["numpy_simd"] == ["X86_V3"]
 
 
-def test_torch_imported_first_is_reported():
-    code = "import warnings; warnings.simplefilter('error'); import torch; import pernn"
+@pytest.mark.parametrize(
+    ("first", "name"), [("torch", "ATEN_CPU_CAPABILITY"), ("numpy", "NPY_DISABLE_CPU_FEATURES")]
+)
+def test_torch_or_numpy_imported_first_is_reported(first, name):
+    code = f"import warnings; warnings.simplefilter('error'); import {first}; import pernn"
     env = {k: v for k, v in os.environ.items() if k not in PINNED}
     r = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
     )
     assert r.returncode != 0
-    assert "torch was imported before pernn" in r.stderr and "ATEN_CPU_CAPABILITY" in r.stderr
+    assert "imported before pernn" in r.stderr and name in r.stderr
