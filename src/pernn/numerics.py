@@ -13,6 +13,15 @@ benchmark and worker process shares it (spawned workers inherit the environment 
   daytime partitioning's loose fits turn those into other parameters: on an AVX-512 AMD EPYC
   the unpinned US-Tw3 daytime sums moved by up to 0.2 gC m-2 (2014 GPP 2416.31 -> 2416.49)
   against the committed ones from AVX2 machines; pinned, its report came out identical;
+- ``OPENBLAS_CORETYPE=Haswell`` (numpy's and scipy's OpenBLAS kernels), only where the host
+  leaves it unset and the processor has AVX2 and FMA (:data:`DEFAULT_IF_UNSET`): the kernels of
+  the machines the committed results come from (OpenBLAS picks them itself on AMD Zen; on an
+  Intel AVX-512 Xeon it would pick SkylakeX ones). A value the host sets is kept: on some
+  processors the environment sets it because older OpenBLAS builds compute wrong results
+  there. What another kernel changes, the flux stages absorb (tables written at a stated
+  precision, ``pernn.io.stable``) except the daytime partitioning, whose loose BFGS fits turn
+  last-bit differences into other parameters (measured with ``OPENBLAS_CORETYPE=Sandybridge``:
+  annual sums up to 0.8 %, docs/partitioning.md);
 - ``MKL_CBWR`` removed: MKL (torch's BLAS) uses its default dispatch, the one the committed
   models were trained with (see below);
 - ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` = 2: thread counts
@@ -35,16 +44,11 @@ Not pinned, and why:
   Xeon) gives other last digits in the trained networks, and from there in the steering
   evaluation (its live episodes amplify them), while NEE training (1 thread) has matched
   across the machines tried.
-- ``OPENBLAS_CORETYPE`` (numpy's and scipy's OpenBLAS kernel): on some processors the
-  environment sets it because older OpenBLAS builds compute wrong results there, and it must not
-  be overridden. The flux stages absorb what differs instead: their tables are written at a
-  stated precision (``pernn.io.stable``), except the daytime partitioning, whose loose BFGS
-  fits turn last-bit differences into other parameters (measured with
-  ``OPENBLAS_CORETYPE=Sandybridge``: annual sums up to 0.8 %, docs/partitioning.md). The
-  steering live policy does not call BLAS at all (``pernn.steering.policy.matmul``): with
-  ``OPENBLAS_CORETYPE=Sandybridge`` its float32 outputs through BLAS differed in the 7th
-  digit, and a fresh clone's live evaluation then drove other laps (FCNN-medium's empty-road
-  distance 321 -> 276 m) from networks trained to the same validation metrics.
+- ``OPENBLAS_CORETYPE`` when the host sets it (see above); the steering live policy does not
+  call BLAS at all (``pernn.steering.policy.matmul``): with ``OPENBLAS_CORETYPE=Sandybridge``
+  its float32 outputs through BLAS differed in the 7th digit, and a fresh clone's live
+  evaluation then drove other laps (FCNN-medium's empty-road distance 321 -> 276 m) from
+  networks trained to the same validation metrics.
 - A processor without AVX2 runs torch's SSE paths and gives different last digits.
 
 ``PERNN_NUMERICS=host`` keeps the host's values (for a benchmark of the unpinned defaults).
@@ -71,6 +75,21 @@ PINNED: dict[str, str] = {
 }
 UNSET = ("MKL_CBWR",)
 SWITCH = "PERNN_NUMERICS"
+# set only where the host leaves it unset, and only on a processor with AVX2 and FMA (forced
+# Haswell kernels would stop a processor without them with an illegal instruction)
+DEFAULT_IF_UNSET: dict[str, str] = {"OPENBLAS_CORETYPE": "Haswell"}
+
+
+def _has_avx2_fma(cpuinfo: str = "/proc/cpuinfo") -> bool:
+    try:
+        with open(cpuinfo) as f:
+            for line in f:
+                if line.startswith("flags"):
+                    flags = set(line.split(":", 1)[1].split())
+                    return {"avx2", "fma"} <= flags
+    except OSError:
+        pass
+    return False
 
 
 def pinned() -> bool:
@@ -96,6 +115,11 @@ def pin_environment() -> list[str]:
     for name in UNSET:
         if os.environ.pop(name, None) is not None and "torch" in sys.modules:
             late.append(name)
+    for name, value in DEFAULT_IF_UNSET.items():
+        if name not in os.environ and _has_avx2_fma():
+            os.environ[name] = value
+            if "numpy" in sys.modules:
+                late.append(name)
     if "numpy" in sys.modules:
         from threadpoolctl import threadpool_limits
 

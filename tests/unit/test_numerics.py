@@ -143,3 +143,33 @@ def test_torch_or_numpy_imported_first_is_reported(first, name):
     )
     assert r.returncode != 0
     assert "imported before pernn" in r.stderr and name in r.stderr
+
+
+def _blas(env: dict[str, str]) -> dict:
+    code = "import json, pernn; from pernn.numerics import describe; print(json.dumps(describe()))"
+    drop = {*PINNED, *UNSET, SWITCH, "OPENBLAS_CORETYPE"}
+    full = {k: v for k, v in os.environ.items() if k not in drop} | env
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=full, capture_output=True, text=True, check=True
+    )
+    d = json.loads(out.stdout.strip().splitlines()[-1])
+    arch = {lib["architecture"] for lib in d["blas"] if lib["internal_api"] == "openblas"}
+    return {"env": d["env"]["OPENBLAS_CORETYPE"], "arch": arch}
+
+
+def _avx2_fma() -> bool:
+    with open("/proc/cpuinfo") as f:
+        flags = next(line for line in f if line.startswith("flags")).split()
+    return {"avx2", "fma"} <= set(flags)
+
+
+@pytest.mark.skipif(not _avx2_fma(), reason="Haswell kernels need AVX2 and FMA")
+def test_openblas_kernels_are_haswell_unless_the_host_chooses():
+    """Unset: numpy's and scipy's OpenBLAS both run their Haswell kernels (what another
+    processor would pick itself, e.g. SkylakeX, is overruled); a host's own value is kept."""
+    assert _blas({}) == {"env": "Haswell", "arch": {"Haswell"}}
+    assert _blas({"OPENBLAS_CORETYPE": "Sandybridge"}) == {
+        "env": "Sandybridge",
+        "arch": {"Sandybridge"},
+    }
+    assert _blas({SWITCH: "host"})["env"] is None
