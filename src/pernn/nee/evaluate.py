@@ -21,6 +21,7 @@ from pernn.nee.config import EvaluateNeeConfig, ModelEntry, NeuralEntry
 from pernn.nee.data import NeeSplit
 from pernn.nee.predictors import NeuralPredictor, Predictor, TreePredictor
 from pernn.nn.checkpoint import load_model
+from pernn.numerics import PINNED
 
 log = logging.getLogger(__name__)
 
@@ -32,8 +33,28 @@ INTERMEDIATES = {  # model output -> label batch key
 }
 
 
+def inference_threads() -> int:
+    """Set torch's intra-op threads to the pinned count (``OMP_NUM_THREADS``, see
+    :mod:`pernn.numerics`) and return it.
+
+    A network's predictions follow torch's thread count in their last bits (a matrix product
+    split over other threads sums in another order). A stage that evaluates in a fresh process
+    runs at this count; one that trains and evaluates in the same process (``nee_sites``)
+    otherwise evaluated at whatever the training left: ``train_nee.threads`` after one-by-one
+    training, the default after training in worker processes, and FR-Hes's 1-month FCNN-met
+    MAE differed between the two in the 9th digit (measured)."""
+    import torch
+
+    n = int(PINNED["OMP_NUM_THREADS"])
+    torch.set_num_threads(n)
+    return n
+
+
 def load_predictor(name: str, entry: ModelEntry, model_dir: Path) -> Predictor:
+    """A trained seed, ready to predict. A network predicts with torch at the pinned thread
+    count (:func:`pernn.numerics.inference_threads`), whatever ran before in this process."""
     if isinstance(entry, NeuralEntry):
+        inference_threads()
         model, _ = load_model(model_dir / "model.pt")
         return NeuralPredictor(name, model)
     return TreePredictor(name, TreeRegressor.load(model_dir / "model.joblib"))

@@ -71,3 +71,33 @@ def test_a_seed_failing_in_a_worker_fails_the_stage_and_leaves_no_folder(tmp_pat
         )
     assert f"pid {os.getpid()})" not in str(err.value)  # it failed in a worker process
     assert not out.exists()
+
+
+def test_evaluation_predicts_at_the_pinned_threads_whatever_ran_before(processed_root, tmp_path):
+    """Training in this process leaves torch at ``train_nee.threads``; training in workers
+    leaves the default: evaluation sets its own count, so both evaluate alike (nee_sites)."""
+    import torch
+
+    from pernn.numerics import PINNED
+
+    params = make_small_params(processed_root)
+    params["train_nee"].update(seeds=[0], workers=1, threads=1)
+    stages.run_gaps(params, tmp_path / "gaps.parquet")
+    stages.run_train(params, "pernn_met", None, tmp_path / "m", tmp_path / "t.json")
+    assert torch.get_num_threads() == 1  # what one-by-one training leaves behind
+    results = []
+    for before in (1, 3):
+        torch.set_num_threads(before)
+        results.append(
+            stages.run_evaluate(
+                params,
+                "pernn_met",
+                tmp_path / "m",
+                tmp_path / "t.json",
+                tmp_path / "gaps.parquet",
+                tmp_path / f"r{before}",
+                tmp_path / f"e{before}.json",
+            )
+        )
+        assert torch.get_num_threads() == int(PINNED["OMP_NUM_THREADS"])
+    assert results[0]["seeds"] == results[1]["seeds"]
