@@ -967,7 +967,8 @@ stages:
         - nee_models
         - physics
         # train_nee key by key but models, seeds and use_tuned (the main site's: the site sets
-        # its own), so that adding a main-site model does not rerun every site
+        # its own), so that adding a main-site model does not rerun every site, and workers
+        # (how many processes train the seeds, not what they compute)
         - train_nee.batch_size
         - train_nee.lr
         - train_nee.weight_decay

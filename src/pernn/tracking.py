@@ -21,6 +21,7 @@ import json
 import logging
 import os
 import subprocess
+import time
 import warnings
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -203,7 +204,18 @@ class Run:
         entity = DatasetInput(
             dataset._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", context)]
         )
-        mlflow.MlflowClient().log_inputs(str(self.run_id), datasets=[entity])
+        client = mlflow.MlflowClient()
+        for attempt in range(3):
+            try:
+                client.log_inputs(str(self.run_id), datasets=[entity])
+                return
+            except mlflow.exceptions.MlflowException as exc:
+                # seeds trained in parallel processes log the same dataset at once: the store
+                # finds it missing in both and the second insert fails; the retry finds it
+                race = "UNIQUE constraint" in str(exc) or "duplicate key" in str(exc)
+                if not race or attempt == 2:
+                    raise
+                time.sleep(0.2 * (attempt + 1))
 
     def log_dict(self, obj: Any, name: str) -> None:
         if not self.active:

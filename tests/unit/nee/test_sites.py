@@ -200,4 +200,5 @@ def test_the_site_stage_depends_on_every_training_key_but_the_main_sites_models(
     assert "train_nee" not in declared
     written = set(load_params()["train_nee"])  # a key params.yaml does not write is at default
     assert written <= {f.name for f in dataclasses.fields(sites.nc.TrainNeeConfig)}
-    assert keys == written - {"models", "seeds", "use_tuned"}
+    # workers: how many processes train the seeds, not what they compute (identical networks)
+    assert keys == written - {"models", "seeds", "use_tuned", "workers"}
