@@ -12,6 +12,7 @@ import textwrap
 
 import pytest
 
+from pernn import numerics
 from pernn.numerics import PINNED, SWITCH, UNSET
 
 # a host that asks for torch's generic kernels, numpy's baseline (SSE) loops, MKL's SSE2 path
@@ -157,17 +158,26 @@ def _blas(env: dict[str, str]) -> dict:
     return {"env": d["env"]["OPENBLAS_CORETYPE"], "arch": arch}
 
 
-def _avx2_fma() -> bool:
-    with open("/proc/cpuinfo") as f:
-        flags = next(line for line in f if line.startswith("flags")).split()
-    return {"avx2", "fma"} <= set(flags)
+def test_the_haswell_default_needs_avx2_and_fma(tmp_path):
+    def cpu(flags: str) -> str:
+        f = tmp_path / f"cpuinfo_{len(flags)}"
+        f.write_text(f"processor\t: 0\nflags\t\t: {flags}\n\n")
+        return str(f)
+
+    assert numerics._has_avx2_fma(cpu("fpu sse2 avx fma avx2 bmi2"))
+    assert not numerics._has_avx2_fma(cpu("fpu sse2 avx"))
+    assert not numerics._has_avx2_fma(cpu("fpu sse2 avx avx2"))  # AVX2 without FMA
+    assert not numerics._has_avx2_fma(str(tmp_path / "missing"))
 
 
-@pytest.mark.skipif(not _avx2_fma(), reason="Haswell kernels need AVX2 and FMA")
 def test_openblas_kernels_are_haswell_unless_the_host_chooses():
     """Unset: numpy's and scipy's OpenBLAS both run their Haswell kernels (what another
-    processor would pick itself, e.g. SkylakeX, is overruled); a host's own value is kept."""
-    assert _blas({}) == {"env": "Haswell", "arch": {"Haswell"}}
+    processor would pick itself, e.g. SkylakeX, is overruled; a processor without AVX2 and FMA
+    keeps its own pick); a host's own value is kept."""
+    if numerics._has_avx2_fma():
+        assert _blas({}) == {"env": "Haswell", "arch": {"Haswell"}}
+    else:
+        assert _blas({})["env"] is None
     assert _blas({"OPENBLAS_CORETYPE": "Sandybridge"}) == {
         "env": "Sandybridge",
         "arch": {"Sandybridge"},

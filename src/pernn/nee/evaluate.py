@@ -52,7 +52,7 @@ def inference_threads() -> int:
 
 def load_predictor(name: str, entry: ModelEntry, model_dir: Path) -> Predictor:
     """A trained seed, ready to predict. A network predicts with torch at the pinned thread
-    count (:func:`pernn.numerics.inference_threads`), whatever ran before in this process."""
+    count (:func:`inference_threads`), whatever ran before in this process."""
     if isinstance(entry, NeuralEntry):
         inference_threads()
         model, _ = load_model(model_dir / "model.pt")

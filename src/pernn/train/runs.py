@@ -302,10 +302,21 @@ def train_seeds(
     summaries: dict[str, Any] = {}
     with io.atomic_dir(out_dir) as root:
         jobs = [
-            SeedJob(name, seed, root, train, tracker, all_tags, ctx, parent, params_for_seed(seed))
+            SeedJob(
+                name,
+                seed,
+                root,
+                train,
+                tracker,
+                all_tags,
+                ctx,
+                parent,
+                params_for_seed(seed),
+                dict(n_rows),
+            )
             for seed in seeds
         ]
-        for job, summary in zip(jobs, run_jobs(jobs, workers, dict(n_rows)), strict=True):
+        for job, summary in zip(jobs, run_jobs(jobs, workers), strict=True):
             summaries[str(job.seed)] = summary
     if summaries:
         first = next(iter(summaries.values()))
@@ -326,8 +337,9 @@ class SeedJob:
     ctx: RunContext
     parent: Run
     params: Mapping[str, Any]
+    n_rows: Mapping[str, int]
 
-    def __call__(self, n_rows: Mapping[str, int]) -> dict[str, Any]:
+    def __call__(self) -> dict[str, Any]:
         """Train the seed into ``root/seed_<k>/`` (atomically) in its own nested MLflow run."""
         t0 = time.perf_counter()
         seed_tags = {**self.tags, "seed": self.seed, "dvc_stage": self.ctx.dvc_stage}
@@ -340,7 +352,7 @@ class SeedJob:
                 run.log_dataset(**self.ctx.dataset)
             summary = self.train(self.seed, tmp, run)
             summary["seconds"] = time.perf_counter() - t0
-            summary["n_rows"] = dict(n_rows)
+            summary["n_rows"] = dict(self.n_rows)
             summary["run_id"] = run.run_id
             summary["parent_run_id"] = self.parent.run_id
             run.log_metrics({f"val/{k}": v for k, v in summary["val"].items()})
@@ -351,24 +363,22 @@ class SeedJob:
         return summary
 
 
-def _run_job(job: SeedJob, n_rows: Mapping[str, int]) -> dict[str, Any]:
+def _run_job(job: SeedJob) -> dict[str, Any]:
     """A job in a worker process: a :class:`PernnError` comes back as one (its subclasses'
     constructors take other arguments than their pickled form)."""
     try:
-        return job(n_rows)
+        return job()
     except PernnError as exc:
         raise PernnError(str(exc)) from None
 
 
-def run_jobs(
-    jobs: Sequence[SeedJob], workers: int, n_rows: Mapping[str, int]
-) -> list[dict[str, Any]]:
+def run_jobs(jobs: Sequence[SeedJob], workers: int) -> list[dict[str, Any]]:
     """The jobs' summaries in job order: in this process (``workers`` <= 1 or a single job),
     else ``workers`` spawned processes; the first failure cancels the jobs not started and is
     raised once the running ones end (their folders are discarded with the stage's)."""
     workers = max(1, min(workers, len(jobs)))
     if workers == 1:
-        return [job(n_rows) for job in jobs]
+        return [job() for job in jobs]
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -378,7 +388,7 @@ def run_jobs(
     with ProcessPoolExecutor(
         workers, mp_context=mp.get_context("spawn"), initializer=setup_logging
     ) as pool:
-        futures = [pool.submit(_run_job, job, n_rows) for job in jobs]
+        futures = [pool.submit(_run_job, job) for job in jobs]
         try:
             return [f.result() for f in futures]
         except BaseException:
